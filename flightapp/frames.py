@@ -1,0 +1,112 @@
+"""Frame conventions, in one place.
+
+- World (the paper's inertial frame): right-handed, z up. flightapp fixes it as ENU: x East, y North,
+  z Up. Variables in it carry no suffix or `_world`.
+- MAVLink local frame: NED (x North, y East, z Down), as PX4 and ArduPilot use. Suffix `_ned`.
+- Vehicle body frames: FLU (x forward, y left, z up) for the world side, FRD for MAVLink. Suffix
+  `_flu` / `_frd`.
+- Quaternions are (w, x, y, z), Hamilton convention, rotating body vectors into the parent frame.
+
+ENU -> NED is x_n = y_e, y_n = x_e, z_n = -z_e (a proper rotation, its own inverse).
+Heading: psi_ned = pi/2 - psi_enu.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.floating]
+
+# ENU -> NED: a proper rotation (det +1, 180 deg about (1,1,0)/sqrt2), symmetric and its own inverse.
+ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+NED_TO_ENU = ENU_TO_NED.T
+# FLU body <-> FRD body: flip y and z.
+FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+def enu_to_ned(v_enu: FloatArray) -> FloatArray:
+    return ENU_TO_NED @ np.asarray(v_enu, dtype=float)  # type: ignore[no-any-return]
+
+
+def ned_to_enu(v_ned: FloatArray) -> FloatArray:
+    return NED_TO_ENU @ np.asarray(v_ned, dtype=float)  # type: ignore[no-any-return]
+
+
+def yaw_enu_to_ned(psi_enu: float) -> float:
+    return wrap_pi(math.pi / 2 - psi_enu)
+
+
+def yaw_ned_to_enu(psi_ned: float) -> float:
+    return wrap_pi(math.pi / 2 - psi_ned)
+
+
+def wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def quat_to_rot(q: FloatArray) -> FloatArray:
+    """(w, x, y, z) unit quaternion -> rotation matrix."""
+    w, x, y, z = (float(c) for c in q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def rot_to_quat(R: FloatArray) -> FloatArray:
+    """Rotation matrix -> (w, x, y, z) with w >= 0 (Shepperd's method, numerically robust)."""
+    m = np.asarray(R, dtype=float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
+        q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s])
+    elif m[1, 1] > m[2, 2]:
+        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
+        q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s])
+    else:
+        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
+        q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
+    q = q / np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def thrust_dir_yaw_to_rot(r: FloatArray, yaw: float) -> FloatArray:
+    """Body orientation whose body z axis is the thrust direction r and whose heading is `yaw`
+    (same frame as r). The body x axis is the heading projected orthogonally to r."""
+    r = np.asarray(r, dtype=float)
+    r = r / np.linalg.norm(r)
+    heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    y_b = np.cross(r, heading)
+    ny = np.linalg.norm(y_b)
+    if ny < 1e-9:  # thrust horizontal along the heading: degenerate, pick any orthogonal axis
+        y_b = np.cross(r, np.array([0.0, 0.0, 1.0]))
+        ny = np.linalg.norm(y_b)
+    y_b = y_b / ny
+    x_b = np.cross(y_b, r)
+    return np.column_stack([x_b, y_b, r])
+
+
+def rot_enu_flu_to_ned_frd(R_enu_flu: FloatArray) -> FloatArray:
+    """Attitude of a FLU body in ENU -> attitude of the same body as FRD in NED."""
+    return ENU_TO_NED @ R_enu_flu @ FLU_TO_FRD  # type: ignore[no-any-return]
+
+
+def rot_ned_frd_to_enu_flu(R_ned_frd: FloatArray) -> FloatArray:
+    return NED_TO_ENU @ R_ned_frd @ FLU_TO_FRD  # type: ignore[no-any-return]
+
+
+def euler_zyx_from_rot(R: FloatArray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a rotation matrix, ZYX intrinsic (aerospace convention)."""
+    pitch = -math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
+    roll = math.atan2(float(R[2, 1]), float(R[2, 2]))
+    yaw = math.atan2(float(R[1, 0]), float(R[0, 0]))
+    return roll, pitch, yaw

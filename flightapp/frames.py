@@ -28,11 +28,13 @@ FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
 
 
 def enu_to_ned(v_enu: FloatArray) -> FloatArray:
-    return ENU_TO_NED @ np.asarray(v_enu, dtype=float)  # type: ignore[no-any-return]
+    out: FloatArray = ENU_TO_NED @ np.asarray(v_enu, dtype=float)
+    return out
 
 
 def ned_to_enu(v_ned: FloatArray) -> FloatArray:
-    return NED_TO_ENU @ np.asarray(v_ned, dtype=float)  # type: ignore[no-any-return]
+    out: FloatArray = NED_TO_ENU @ np.asarray(v_ned, dtype=float)
+    return out
 
 
 def yaw_enu_to_ned(psi_enu: float) -> float:
@@ -65,18 +67,27 @@ def rot_to_quat(R: FloatArray) -> FloatArray:
     tr = m[0, 0] + m[1, 1] + m[2, 2]
     if tr > 0:
         s = math.sqrt(tr + 1.0) * 2
-        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
+        q = np.array(
+            [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+        )
     elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
         s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s])
+        q = np.array(
+            [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+        )
     elif m[1, 1] > m[2, 2]:
         s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s])
+        q = np.array(
+            [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+        )
     else:
         s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
+        q = np.array(
+            [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+        )
     q = q / np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
+    out: FloatArray = q if q[0] >= 0 else -q
+    return out
 
 
 def thrust_dir_yaw_to_rot(r: FloatArray, yaw: float) -> FloatArray:
@@ -97,11 +108,11 @@ def thrust_dir_yaw_to_rot(r: FloatArray, yaw: float) -> FloatArray:
 
 def rot_enu_flu_to_ned_frd(R_enu_flu: FloatArray) -> FloatArray:
     """Attitude of a FLU body in ENU -> attitude of the same body as FRD in NED."""
-    return ENU_TO_NED @ R_enu_flu @ FLU_TO_FRD  # type: ignore[no-any-return]
+    return ENU_TO_NED @ R_enu_flu @ FLU_TO_FRD
 
 
 def rot_ned_frd_to_enu_flu(R_ned_frd: FloatArray) -> FloatArray:
-    return NED_TO_ENU @ R_ned_frd @ FLU_TO_FRD  # type: ignore[no-any-return]
+    return NED_TO_ENU @ R_ned_frd @ FLU_TO_FRD
 
 
 def euler_zyx_from_rot(R: FloatArray) -> tuple[float, float, float]:

@@ -83,7 +83,7 @@ class SaturationFlags:
 
 
 def _beyond(x: Array | float, s: float | None) -> bool:
-    return s is not None and abs(float(np.real(x))) > s
+    return s is not None and abs(complex(x).real) > s
 
 
 def pid_local(
@@ -154,7 +154,9 @@ def control_law_local(z_local: Array, cfg: ControllerConfig) -> Array:
     return np.concatenate([ff[0:3] + u1, ff[3:6] + u2])
 
 
-def xi_star(params: SystemParams, gains: tuple[VehicleGains, VehicleGains], m_hat: float) -> tuple[float, float]:
+def xi_star(
+    params: SystemParams, gains: tuple[VehicleGains, VehicleGains], m_hat: float
+) -> tuple[float, float]:
     """Equilibrium integral errors, eq. 15 corrected (unsaturated law, eq. 13).
 
     u^cl(z*) = u* needs -m_i k_iz^i xi_i* = (m - m_hat) g d_j/(d_j - d_i), hence

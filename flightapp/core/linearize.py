@@ -8,17 +8,19 @@ z* (eq. 3); eq. 24's augmentation adds 8 artificial -lambda modes, kept only for
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from flightapp.core import model as M
-
 FloatArray = NDArray[np.floating]
 
 
-def complex_step_jacobian(fun: Callable[[NDArray[np.complexfloating]], NDArray[np.complexfloating]],
-                          x: FloatArray, h: float = 1e-30) -> FloatArray:
+def complex_step_jacobian(
+    fun: Callable[[NDArray[Any]], NDArray[Any]],
+    x: FloatArray,
+    h: float = 1e-30,
+) -> FloatArray:
     """d fun / dx at x by complex step: Im(fun(x + i h e_k)) / h, no subtractive cancellation."""
     x = np.asarray(x, dtype=float)
     cols = []
@@ -33,7 +35,7 @@ def tangent_basis(constraint_jacobian: FloatArray) -> FloatArray:
     """Orthonormal basis (columns) of the null space of f'(z*): the tangent space of the manifold."""
     _, s, vt = np.linalg.svd(constraint_jacobian)
     rank = int(np.sum(s > 1e-10 * s[0]))
-    return vt[rank:].T  # type: ignore[no-any-return]
+    return vt[rank:].T
 
 
 def restricted_jacobian(A: FloatArray, F: FloatArray) -> FloatArray:
@@ -45,10 +47,10 @@ def restricted_jacobian(A: FloatArray, F: FloatArray) -> FloatArray:
     the 24 physical modes, the second depend on how Z is extended off the manifold (eq. 24 sets them
     to -lambda)."""
     T = tangent_basis(F)
-    return T.T @ A @ T  # type: ignore[no-any-return]
+    return T.T @ A @ T
 
 
 def augmented_jacobian(A: FloatArray, F: FloatArray, lam: float) -> FloatArray:
     """Jacobian of eq. 25 at z*: A - F^T (F F^T)^{-1} (F A + lam F) (F A = 0 there, kept for fidelity)."""
     G = F.T @ np.linalg.solve(F @ F.T, F @ A + lam * F)
-    return A - G  # type: ignore[no-any-return]
+    return A - G

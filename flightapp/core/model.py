@@ -18,13 +18,14 @@ taken by complex step to machine precision (see flightapp.core.linearize).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from flightapp.core.params import SystemParams
 
-Array = NDArray[np.floating] | NDArray[np.complexfloating]
+Array = NDArray[Any]  # real, or complex during complex-step differentiation
 
 STATE_DIM = 32
 INPUT_DIM = 6
@@ -66,19 +67,19 @@ def cross(a: Array, b: Array) -> Array:
 
 
 def sqnorm(a: Array) -> Array:
-    return a @ a  # type: ignore[no-any-return]
+    return a @ a
 
 
 def cable_vector(z: Array, params: SystemParams, i: int) -> Array:
     """q_i = p_i - (p + d_i n): from the attachment point on the bar to vehicle i (length l_i on Z)."""
     d = params.vehicles[i].d
-    return z[POS[i]] - (z[P] + d * z[N])  # type: ignore[no-any-return]
+    return z[POS[i]] - (z[P] + d * z[N])
 
 
 def cable_rate(z: Array, params: SystemParams, i: int) -> Array:
     """dq_i/dt = v_i - (v + d_i S(w) n)."""
     d = params.vehicles[i].d
-    return z[VEL[i]] - (z[V] + d * cross(z[W], z[N]))  # type: ignore[no-any-return]
+    return z[VEL[i]] - (z[V] + d * cross(z[W], z[N]))
 
 
 def cable_direction(z: Array, params: SystemParams, i: int) -> Array:
@@ -155,14 +156,10 @@ def tensions_from_forces(z: Array, params: SystemParams, ubar1: Array, ubar2: Ar
     M12 = cos_t + m * d1 * d2 / J * (a @ b)
     ww = w @ w
     rhs1 = (
-        m / m1 * (n1 @ ubar1)
-        + m * sqnorm(cable_rate(z, params, 0)) / l1
-        + m * ww * d1 * (n @ n1)
+        m / m1 * (n1 @ ubar1) + m * sqnorm(cable_rate(z, params, 0)) / l1 + m * ww * d1 * (n @ n1)
     )
     rhs2 = (
-        m / m2 * (n2 @ ubar2)
-        + m * sqnorm(cable_rate(z, params, 1)) / l2
-        + m * ww * d2 * (n @ n2)
+        m / m2 * (n2 @ ubar2) + m * sqnorm(cable_rate(z, params, 1)) / l2 + m * ww * d2 * (n @ n2)
     )
     det = M11 * M22 - M12 * M12
     return np.array([(M22 * rhs1 - M12 * rhs2) / det, (M11 * rhs2 - M12 * rhs1) / det])
@@ -189,7 +186,7 @@ def attitude_rate(r: Array, u: Array, k_r: float) -> Array:
     -k_r (I - r r^T) u/|u| and would drive r away from u: a sign typo, see docs/paper-corrections.md.)
     """
     uhat = u / np.sqrt(u @ u)
-    return k_r * cross(cross(r, uhat), r)  # type: ignore[no-any-return]
+    return k_r * cross(cross(r, uhat), r)
 
 
 def vector_field(
@@ -205,16 +202,33 @@ def vector_field(
     equilibrium of eq. 10 (xi_i' = e3.p_i - l_i); with Remark 1's moved frame the reference heights
     are e3.p_i*, so the caller may pass them. Default: eq. 10 (p_i* = d_i e1 + l_i e3).
     """
+    ub1, ub2 = thrust_forces(z, u)
+    T = tensions_from_forces(z, params, ub1, ub2)
+    return vector_field_given_tensions(z, u, params, attitude, T, p_ref)
+
+
+def vector_field_given_tensions(
+    z: Array,
+    u: Array,
+    params: SystemParams,
+    attitude: AttitudeLoop,
+    T: Array,
+    p_ref: tuple[Array, Array] | None = None,
+) -> Array:
+    """Eq. 6 with the cable tensions T = (T1, T2) given instead of solved for.
+
+    With the closed-form tensions this is Z; with any other T the field leaves the manifold (the
+    tensions are exactly what keeps it tangent), which the tests use to check the closed form.
+    """
     g, m, J = params.g, params.m, params.J
     n, w = z[N], z[W]
     ub1, ub2 = thrust_forces(z, u)
-    T = tensions_from_forces(z, params, ub1, ub2)
     n1 = cable_direction(z, params, 0)
     n2 = cable_direction(z, params, 1)
     m1, m2 = params.m1, params.m2
     d1, d2 = params.d1, params.d2
 
-    dz = np.zeros(STATE_DIM, dtype=np.result_type(z, u))
+    dz = np.zeros(STATE_DIM, dtype=np.result_type(z, u, T))
     dz[P] = z[V]
     dz[N] = cross(w, n)
     dz[P1] = z[V1]
@@ -245,7 +259,9 @@ def equilibrium_input(params: SystemParams, m_bar: float | None = None) -> NDArr
     return np.concatenate([u1, u2])
 
 
-def equilibrium_state(params: SystemParams, xi_star: tuple[float, float] = (0.0, 0.0)) -> NDArray[np.floating]:
+def equilibrium_state(
+    params: SystemParams, xi_star: tuple[float, float] = (0.0, 0.0)
+) -> NDArray[np.floating]:
     """z* of eq. 10, corrected: the thrust directions at hover are r_i* = e3 (the text prints e1).
 
     Bar at the origin along e1, each vehicle straight above its attachment point.

@@ -1,0 +1,43 @@
+"""Shared fixtures: they build worlds (parameter sets, states), never mocks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flightapp.core.params import SystemParams, VehicleParams
+
+
+def paper_system() -> SystemParams:
+    """Section VII: ASTEC-Neo 2.22 kg on 1.45 m (d1 = +1), Tarot FY680 3.53 kg on 1.2 m (d2 = -1);
+    bar 1.48 kg, 2 m, two 0.6 kg plates at the tips (J = 2 * 0.6 * 1^2 + 0.28 * 2^2 / 12)."""
+    m = 1.48
+    J = 2 * 0.6 * 1.0**2 + (m - 1.2) * 2.0**2 / 12
+    return SystemParams(
+        m=m, J=J, vehicles=(VehicleParams(2.22, 1.45, 1.0), VehicleParams(3.53, 1.2, -1.0))
+    )
+
+
+def random_system(rng: np.random.Generator, symmetric_d: bool = True) -> SystemParams:
+    """An asymmetric parameter set in a physically plausible range."""
+    d = rng.uniform(0.3, 1.5)
+    d2 = -d if symmetric_d else -rng.uniform(0.2, 1.5)
+    return SystemParams(
+        m=rng.uniform(0.3, 3.0),
+        J=rng.uniform(0.05, 2.0),
+        vehicles=(
+            VehicleParams(rng.uniform(1.0, 5.0), rng.uniform(0.5, 2.5), d),
+            VehicleParams(rng.uniform(1.0, 5.0), rng.uniform(0.5, 2.5), d2),
+        ),
+        g=9.80665,
+    )
+
+
+@pytest.fixture
+def paper_params() -> SystemParams:
+    return paper_system()
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261212)

@@ -28,10 +28,7 @@ def test_heading_conversion_matches_the_attitude_conversion() -> None:
         roll, pitch, yaw_ned = F.euler_zyx_from_rot(R_ned_frd)
         assert abs(roll) < 1e-12
         assert abs(pitch) < 1e-12
-        assert (
-            F.wrap_pi(yaw_ned - F.yaw_enu_to_ned(yaw_enu)) == 0.0
-            or abs(F.wrap_pi(yaw_ned - F.yaw_enu_to_ned(yaw_enu))) < 1e-12
-        )
+        assert abs(F.wrap_pi(yaw_ned - F.yaw_enu_to_ned(yaw_enu))) < 1e-12
         np.testing.assert_allclose(F.rot_ned_frd_to_enu_flu(R_ned_frd), R_enu_flu, atol=1e-15)
 
 
@@ -40,7 +37,6 @@ def test_forward_tilt_is_nose_down_pitch_in_ned() -> None:
     r = np.array([0.0, math.sin(0.2), math.cos(0.2)])  # ENU: leaning towards +y = north
     R = F.rot_enu_flu_to_ned_frd(F.thrust_dir_yaw_to_rot(r, math.pi / 2))
     roll, pitch, yaw = F.euler_zyx_from_rot(R)
-    assert pitch == np.float64(pitch)
     assert abs(pitch + 0.2) < 1e-12
     assert abs(roll) < 1e-12
     assert abs(yaw) < 1e-12

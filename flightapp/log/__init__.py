@@ -1,0 +1,1 @@
+"""Flight logs: MCAP (JSON-encoded channels, opens in Foxglove and PlotJuggler) and MAVLink .tlog."""

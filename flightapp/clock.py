@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import asyncio
 import time
-from typing import Protocol
+from typing import Protocol, TypeVar
+
+T = TypeVar("T")
 
 
 class Clock(Protocol):
@@ -88,3 +90,24 @@ class ManualClock:
     async def sleep_until(self, t: float) -> None:
         self._t = max(self._t, t)
         await asyncio.sleep(0)
+
+
+class ClockTimeout(Exception):
+    """An awaited operation did not finish within its timeout on the injected clock."""
+
+
+async def wait_for(clock: Clock, awaitable: asyncio.Future[T], seconds: float) -> T:
+    """asyncio.wait_for, but the timeout runs on `clock` (simulated time in SITL runs).
+
+    The awaited future is cancelled on timeout, as with asyncio.wait_for.
+    """
+    timer: asyncio.Future[None] = asyncio.ensure_future(clock.sleep(seconds))
+    pending: set[asyncio.Future[object]] = {awaitable, timer}  # type: ignore[arg-type]
+    try:
+        done, _ = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        timer.cancel()
+    if awaitable in done:
+        return awaitable.result()
+    awaitable.cancel()
+    raise ClockTimeout(f"timed out after {seconds:g} s")

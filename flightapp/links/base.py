@@ -1,0 +1,120 @@
+"""The interface every vehicle link implements, and the data it reports.
+
+Delivery guarantees, stated in the names:
+- ``send_attitude_target`` / ``send_vision``: *unreliable, newest-only*: one datagram per call, never
+  queued, never re-sent by the link. A stalled control loop therefore stops the stream, and the
+  autopilot's own offboard-loss failsafe takes over (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT).
+- ``arm`` / ``disarm`` / ``set_mode`` / ``read_param``: *acknowledged*: retried until the autopilot
+  answers or the timeout (on the injected clock) expires; the result says which.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flightapp.flight.setpoints import AttitudeThrustSetpoint
+from flightapp.mavlink.modes import Flavour, ModeIntent
+
+FloatArray = NDArray[np.floating]
+
+
+class Backend(Enum):
+    PYMAVLINK = "pymavlink"
+    MAVSDK = "mavsdk"
+
+
+@dataclass(frozen=True, slots=True)
+class LinkSettings:
+    vehicle_id: str
+    backend: Backend
+    flavour: Flavour
+    url: str  # udpin://HOST:PORT or udpout://HOST:PORT
+    target_system: int
+    target_component: int = 1  # MAV_COMP_ID_AUTOPILOT1
+    own_system: int = 245  # a ground station's id (MAVSDK's default for a GCS)
+    own_component: int = 190  # MAV_COMP_ID_MISSIONPLANNER
+    heartbeat_timeout: float = 1.5  # [s] without HEARTBEAT: link lost
+    command_timeout: float = 0.5  # [s] per attempt
+    command_retries: int = 3
+    signing_key: bytes | None = field(default=None, repr=False)  # never printed or logged
+
+
+class LinkError(Exception):
+    """The link cannot do what was asked (not connected, refused, timed out); says why."""
+
+
+@dataclass(frozen=True, slots=True)
+class CommandResult:
+    accepted: bool
+    result: int | None  # MAV_RESULT_*, None when no answer came
+    text: str
+
+    def __bool__(self) -> bool:
+        return self.accepted
+
+
+@dataclass(frozen=True, slots=True)
+class AutopilotStatus:
+    """A snapshot of what the autopilot last said (all times on the injected clock)."""
+
+    connected: bool = False
+    last_heartbeat: float | None = None
+    armed: bool = False
+    custom_mode: int = 0
+    mode_name: str = "UNKNOWN"
+    in_attitude_mode: bool = False
+    system_status: int = 0
+    landed_state: int = 0  # MAV_LANDED_STATE_*, 0 = undefined
+    battery_remaining: int | None = None  # [%]
+    battery_voltage: float | None = None  # [V]
+    attitude_ned: tuple[float, float, float] | None = None  # roll, pitch, yaw [rad], FRD in NED
+    attitude_time: float | None = None
+    position_ned: tuple[float, float, float] | None = None  # the autopilot's own estimate [m]
+    statustexts: tuple[str, ...] = ()
+
+    def heartbeat_age(self, now: float) -> float:
+        return float("inf") if self.last_heartbeat is None else now - self.last_heartbeat
+
+
+@dataclass(slots=True)
+class LinkCounters:
+    rx_packets: int = 0
+    rx_bad: int = 0  # CRC / framing / signature failures
+    rx_foreign: int = 0  # from a system/component other than the configured autopilot
+    tx_setpoints: int = 0
+    tx_vision: int = 0
+    tx_commands: int = 0
+
+
+class VehicleLink(Protocol):
+    settings: LinkSettings
+    counters: LinkCounters
+
+    def status(self) -> AutopilotStatus: ...
+
+    async def run(self) -> None:
+        """The link's own work (receive, heartbeats); runs until cancelled."""
+        ...
+
+    async def wait_connected(self, within: float) -> None: ...
+
+    async def arm(self, force: bool = False) -> CommandResult: ...
+
+    async def disarm(self, force: bool = False) -> CommandResult: ...
+
+    async def set_mode(self, intent: ModeIntent) -> CommandResult: ...
+
+    async def read_param(self, name: str) -> float | None: ...
+
+    def send_attitude_target(self, sp: AttitudeThrustSetpoint) -> None: ...
+
+    def send_vision(
+        self, position_ned: FloatArray, rpy_ned: tuple[float, float, float]
+    ) -> None: ...
+
+    async def close(self) -> None: ...

@@ -1,0 +1,337 @@
+"""Vehicle link over raw MAVLink 2 with pymavlink's codec on an asyncio UDP endpoint.
+
+Works with PX4 (OFFBOARD) and ArduCopter (GUIDED_NOGPS): setpoints are SET_ATTITUDE_TARGET with the
+body rates ignored (type_mask bits 0-2) and the normalized thrust. On ArduCopter the thrust is only
+a thrust when GUID_OPTIONS bit 3 is set (otherwise a climb rate): the preflight check reads it back.
+
+Every packet in and out can be recorded to a .tlog. With a signing key, outgoing packets are signed
+and unsigned incoming packets are rejected (counted as bad).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from flightapp.clock import Clock, ClockTimeout, wait_for
+from flightapp.flight.setpoints import AttitudeThrustSetpoint
+from flightapp.links.base import (
+    AutopilotStatus,
+    CommandResult,
+    FloatArray,
+    LinkCounters,
+    LinkError,
+    LinkSettings,
+)
+from flightapp.log.flightlog import TlogWriter
+from flightapp.mavlink.modes import (
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    ModeIntent,
+    is_intent,
+    mode_name,
+    set_mode_params,
+)
+from flightapp.mavlink.udp import UdpEndpoint
+from flightapp.mavlink.url import parse_udp_url
+
+log = logging.getLogger(__name__)
+
+ATTITUDE_TARGET_IGNORE_BODY_RATES = 0b0000_0111
+FORCE_ARM_MAGIC = 21196.0  # param2 of MAV_CMD_COMPONENT_ARM_DISARM that skips the pre-arm checks
+NAN_COVARIANCE = [math.nan] + [0.0] * 20  # first element NaN: covariance unknown
+
+# Telemetry flightapp asks for on connect: message id -> rate [Hz]
+TELEMETRY_RATES_HZ = {
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+}
+
+
+class PymavlinkLink:
+    def __init__(
+        self,
+        settings: LinkSettings,
+        clock: Clock,
+        tlog: TlogWriter | None = None,
+        unix_time: Callable[[], float] = time.time,
+    ) -> None:
+        self.settings = settings
+        self.counters = LinkCounters()
+        self._clock = clock
+        self._tlog = tlog
+        self._unix_time = unix_time
+        self._mav = mavlink.MAVLink(
+            None, srcSystem=settings.own_system, srcComponent=settings.own_component
+        )
+        self._mav.robust_parsing = True
+        if settings.signing_key is not None:
+            if len(settings.signing_key) != 32:
+                raise LinkError(f"{settings.vehicle_id}: MAVLink signing key must be 32 bytes")
+            sg = self._mav.signing
+            sg.secret_key = settings.signing_key
+            sg.sign_outgoing = True
+            sg.link_id = 0
+            # 10 us units since 2015-01-01, as the MAVLink signing spec asks
+            sg.timestamp = int((unix_time() - 1420070400) * 1e5)
+            sg.allow_unsigned_callback = None
+        self._ep = UdpEndpoint(parse_udp_url(settings.url), self._on_datagram)
+        self._status = AutopilotStatus()
+        self._statustexts: deque[str] = deque(maxlen=20)
+        self._connected = asyncio.Event()
+        self._acks: dict[int, asyncio.Future[int]] = {}
+        self._params: dict[str, asyncio.Future[float]] = {}
+        self._t0 = clock.now()
+
+    # -- lifecycle -------------------------------------------------------------------------
+    async def run(self) -> None:
+        await self._ep.open()
+        try:
+            while True:
+                self._send(
+                    self._mav.heartbeat_encode(
+                        mavlink.MAV_TYPE_GCS,
+                        mavlink.MAV_AUTOPILOT_INVALID,
+                        0,
+                        0,
+                        mavlink.MAV_STATE_ACTIVE,
+                    )
+                )
+                self._refresh_connected()
+                await self._clock.sleep(1.0)
+        finally:
+            self._ep.close()
+
+    async def close(self) -> None:
+        self._ep.close()
+        if self._tlog is not None:
+            self._tlog.flush()
+
+    @property
+    def local_port(self) -> int:
+        return self._ep.local_port
+
+    def status(self) -> AutopilotStatus:
+        self._refresh_connected()
+        return self._status
+
+    def _refresh_connected(self) -> None:
+        st = self._status
+        ok = st.heartbeat_age(self._clock.now()) <= self.settings.heartbeat_timeout
+        if ok != st.connected:
+            self._status = replace(st, connected=ok)
+            if not ok:
+                self._connected.clear()
+
+    async def wait_connected(self, within: float) -> None:
+        try:
+            await wait_for(self._clock, asyncio.ensure_future(self._connected.wait()), within)
+        except ClockTimeout:
+            raise LinkError(
+                f"{self.settings.vehicle_id}: no HEARTBEAT from system {self.settings.target_system} "
+                f"on {self.settings.url} within {within:g} s"
+            ) from None
+        for msg_id, hz in TELEMETRY_RATES_HZ.items():
+            self._send_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
+
+    # -- receive ---------------------------------------------------------------------------
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            msgs = self._mav.parse_buffer(data) or []
+        except Exception:
+            self.counters.rx_bad += 1
+            return
+        for msg in msgs:
+            self._on_message(msg, addr)
+
+    def _on_message(self, msg: Any, addr: tuple[str, int]) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            self.counters.rx_bad += 1
+            return
+        if self.settings.signing_key is not None and not getattr(msg, "_signed", False):
+            self.counters.rx_bad += 1
+            return
+        if (
+            msg.get_srcSystem() != self.settings.target_system
+            or msg.get_srcComponent() != self.settings.target_component
+        ):
+            self.counters.rx_foreign += 1
+            return
+        self.counters.rx_packets += 1
+        self._ep.follow(addr)
+        if self._tlog is not None:
+            self._tlog.write(self._unix_time(), bytes(msg.get_msgbuf()))
+        now = self._clock.now()
+        st = self._status
+        if mtype == "HEARTBEAT":
+            custom = int(msg.custom_mode)
+            st = replace(
+                st,
+                connected=True,
+                last_heartbeat=now,
+                armed=bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+                custom_mode=custom,
+                mode_name=mode_name(self.settings.flavour, custom),
+                in_attitude_mode=is_intent(self.settings.flavour, custom, ModeIntent.ATTITUDE),
+                system_status=int(msg.system_status),
+            )
+            self._status = st
+            self._connected.set()
+        elif mtype == "ATTITUDE":
+            self._status = replace(
+                st, attitude_ned=(msg.roll, msg.pitch, msg.yaw), attitude_time=now
+            )
+        elif mtype == "LOCAL_POSITION_NED":
+            self._status = replace(st, position_ned=(msg.x, msg.y, msg.z))
+        elif mtype == "EXTENDED_SYS_STATE":
+            self._status = replace(st, landed_state=int(msg.landed_state))
+        elif mtype == "SYS_STATUS":
+            rem = int(msg.battery_remaining)
+            self._status = replace(
+                st,
+                battery_remaining=None if rem < 0 else rem,
+                battery_voltage=None
+                if msg.voltage_battery == 65535
+                else msg.voltage_battery / 1000.0,
+            )
+        elif mtype == "STATUSTEXT":
+            text = str(msg.text).rstrip("\x00")
+            self._statustexts.append(text)
+            self._status = replace(st, statustexts=tuple(self._statustexts))
+            log.info("%s: autopilot says: %s", self.settings.vehicle_id, text)
+        elif mtype == "COMMAND_ACK":
+            fut = self._acks.get(int(msg.command))
+            if fut is not None and not fut.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
+                fut.set_result(int(msg.result))
+        elif mtype == "PARAM_VALUE":
+            name = str(msg.param_id).rstrip("\x00")
+            pf = self._params.get(name)
+            if pf is not None and not pf.done():
+                pf.set_result(float(msg.param_value))
+
+    # -- send ------------------------------------------------------------------------------
+    def _send(self, msg: Any) -> bool:
+        buf = msg.pack(self._mav)
+        if self._tlog is not None:
+            self._tlog.write(self._unix_time(), buf)
+        return self._ep.send(buf)
+
+    def _time_boot_ms(self) -> int:
+        return int((self._clock.now() - self._t0) * 1000) & 0xFFFFFFFF
+
+    def _send_command(self, command: int, *params: float) -> None:
+        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+        self.counters.tx_commands += 1
+        self._send(
+            self._mav.command_long_encode(
+                self.settings.target_system, self.settings.target_component, command, 0, *p
+            )
+        )
+
+    async def command(self, command: int, *params: float) -> CommandResult:
+        """COMMAND_LONG with retries until COMMAND_ACK (timeouts on the injected clock)."""
+        if command in self._acks and not self._acks[command].done():
+            return CommandResult(False, None, f"command {command} already in flight")
+        loop = asyncio.get_running_loop()
+        try:
+            for _attempt in range(self.settings.command_retries):
+                fut: asyncio.Future[int] = loop.create_future()
+                self._acks[command] = fut
+                self._send_command(command, *params)
+                try:
+                    result = await wait_for(self._clock, fut, self.settings.command_timeout)
+                except ClockTimeout:
+                    continue
+                name = (
+                    mavlink.enums["MAV_RESULT"][result].name
+                    if result in mavlink.enums["MAV_RESULT"]
+                    else str(result)
+                )
+                return CommandResult(result == mavlink.MAV_RESULT_ACCEPTED, result, name)
+        finally:
+            self._acks.pop(command, None)
+        return CommandResult(
+            False,
+            None,
+            f"no COMMAND_ACK after {self.settings.command_retries} attempts of {self.settings.command_timeout:g} s",
+        )
+
+    async def arm(self, force: bool = False) -> CommandResult:
+        return await self.command(
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE_ARM_MAGIC if force else 0.0
+        )
+
+    async def disarm(self, force: bool = False) -> CommandResult:
+        return await self.command(
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_ARM_MAGIC if force else 0.0
+        )
+
+    async def set_mode(self, intent: ModeIntent) -> CommandResult:
+        return await self.command(
+            mavlink.MAV_CMD_DO_SET_MODE, *set_mode_params(self.settings.flavour, intent)
+        )
+
+    async def read_param(self, name: str) -> float | None:
+        loop = asyncio.get_running_loop()
+        for _attempt in range(self.settings.command_retries):
+            fut: asyncio.Future[float] = loop.create_future()
+            self._params[name] = fut
+            self._send(
+                self._mav.param_request_read_encode(
+                    self.settings.target_system, self.settings.target_component, name.encode(), -1
+                )
+            )
+            try:
+                return await wait_for(self._clock, fut, self.settings.command_timeout)
+            except ClockTimeout:
+                continue
+            finally:
+                self._params.pop(name, None)
+        return None
+
+    def send_attitude_target(self, sp: AttitudeThrustSetpoint) -> None:
+        q = [float(x) for x in sp.q_ned_frd]
+        self.counters.tx_setpoints += 1
+        self._send(
+            self._mav.set_attitude_target_encode(
+                self._time_boot_ms(),
+                self.settings.target_system,
+                self.settings.target_component,
+                ATTITUDE_TARGET_IGNORE_BODY_RATES,
+                q,
+                0.0,
+                0.0,
+                0.0,
+                float(sp.thrust),
+            )
+        )
+
+    def send_vision(self, position_ned: FloatArray, rpy_ned: tuple[float, float, float]) -> None:
+        p = np.asarray(position_ned, dtype=float)
+        usec = int((self._clock.now() - self._t0) * 1e6)
+        self.counters.tx_vision += 1
+        self._send(
+            self._mav.vision_position_estimate_encode(
+                usec,
+                float(p[0]),
+                float(p[1]),
+                float(p[2]),
+                rpy_ned[0],
+                rpy_ned[1],
+                rpy_ned[2],
+                NAN_COVARIANCE,
+                0,
+            )
+        )

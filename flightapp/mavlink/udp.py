@@ -1,0 +1,76 @@
+"""A MAVLink UDP endpoint on asyncio (no blocking sockets on the loop).
+
+``udpin``: bind HOST:PORT, send to whoever we last heard from. ``udpout``: bind an OS-chosen port
+and send to HOST:PORT. Received datagrams are handed to a callback synchronously (the parser is
+fast and never blocks), so no queue can grow.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+
+from flightapp.mavlink.url import UdpUrl
+
+log = logging.getLogger(__name__)
+
+
+class _Proto(asyncio.DatagramProtocol):
+    def __init__(self, ep: UdpEndpoint) -> None:
+        self._ep = ep
+
+    def datagram_received(self, data: bytes, addr: tuple[str | int, ...]) -> None:
+        self._ep._received(data, (str(addr[0]), int(addr[1])))
+
+    def error_received(self, exc: Exception) -> None:
+        self._ep.send_errors += 1  # ICMP unreachable: the peer is not listening (yet)
+
+
+class UdpEndpoint:
+    def __init__(self, url: UdpUrl, on_datagram: Callable[[bytes, tuple[str, int]], None]) -> None:
+        self.url = url
+        self._on_datagram = on_datagram
+        self._transport: asyncio.DatagramTransport | None = None
+        self.peer: tuple[str, int] | None = (url.host, url.port) if url.mode == "out" else None
+        self.send_errors = 0
+        self.sent = 0
+        self.received = 0
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        local = (self.url.host, self.url.port) if self.url.mode == "in" else ("0.0.0.0", 0)
+        transport, _ = await loop.create_datagram_endpoint(lambda: _Proto(self), local_addr=local)
+        self._transport = transport
+
+    @property
+    def local_port(self) -> int:
+        if self._transport is None:
+            raise RuntimeError("endpoint not open")
+        return int(self._transport.get_extra_info("sockname")[1])
+
+    def follow(self, addr: tuple[str, int]) -> None:
+        """A valid packet from the expected system came from addr: answer there (udpin)."""
+        if self.url.mode == "in":
+            self.peer = addr
+
+    def _received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.received += 1
+        self._on_datagram(data, addr)
+
+    def send(self, data: bytes) -> bool:
+        if self._transport is None or self._transport.is_closing() or self.peer is None:
+            return False
+        try:
+            self._transport.sendto(data, self.peer)
+        except OSError as exc:
+            self.send_errors += 1
+            log.debug("send to %s failed: %s", self.peer, exc)
+            return False
+        self.sent += 1
+        return True
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None

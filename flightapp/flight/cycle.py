@@ -1,0 +1,159 @@
+"""One control cycle: estimate + reference -> the paper's law -> setpoints, with the integrators.
+
+Pure: time is an argument, no I/O. The runtime calls `FlightController.step` once per cycle.
+
+- u^cl of section IV from flightapp.core.control (with eq. 14's saturations).
+- xi_i (eq. 8) integrated here: xi_i' = e3 . (p_i - p_i*) with p_i* from Remark 1. Conditional
+  integration (anti-windup): xi stops growing once |xi| exceeds `xi_limit` in the same direction.
+- Take-off and landing with the bar on the ground: the sequencer offsets each vehicle's target from
+  the taut position above its attachment (offset_i, world frame) and scales the bar's feedforward
+  mass (load_fraction in [0, 1]). Offsets are applied by shifting the vehicle's measured state, so the
+  law itself is the paper's.
+- The cable tensions are estimated with the paper's formula (after eq. 9) from the measured state and
+  the commanded forces: only meaningful while both cables are taut and the bar is airborne.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from flightapp.core import model as M
+from flightapp.core.control import (
+    ControlOutput,
+    SaturationFlags,
+    control_law,
+    vehicle_reference_positions,
+)
+from flightapp.core.params import BarReference, ControllerConfig
+from flightapp.core.thrust import ThrustModel
+from flightapp.flight.estimator import StateEstimate
+from flightapp.flight.setpoints import AttitudeThrustSetpoint, force_to_setpoint
+
+FloatArray = NDArray[np.floating]
+ZERO3 = np.zeros(3)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleLimits:
+    thrust_model: ThrustModel
+    max_tilt: float = math.radians(35.0)  # [rad]
+    min_thrust: float = 0.0  # [N]
+
+
+@dataclass(frozen=True, slots=True)
+class MotionCommand:
+    """What the sequencer asks of this cycle."""
+
+    reference: BarReference
+    offsets: tuple[FloatArray, FloatArray] = (ZERO3, ZERO3)  # vehicle target offsets [m], world
+    offset_rates: tuple[FloatArray, FloatArray] = (ZERO3, ZERO3)  # their time derivatives [m/s]
+    load_fraction: float = 1.0  # share of m_hat in the feedforward (0 on the ground, 1 airborne)
+    integrate: bool = True  # run the integrators of eq. 8
+    integral_scale: float = 1.0  # share of the integral term (ramped down when releasing the bar)
+    yaw_hold: tuple[float, float] | None = None  # each vehicle's heading [rad, ENU]; None: keep
+
+
+@dataclass(frozen=True, slots=True)
+class CycleOutput:
+    t: float
+    u_world: FloatArray  # (6,) commanded forces [N], world ENU
+    setpoints: tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint]
+    saturation: tuple[SaturationFlags, SaturationFlags]
+    xi: tuple[float, float]
+    tensions: FloatArray  # (2,) estimated [N], paper formula
+    cable_length_measured: tuple[float, float]  # |p_i - (p + d_i n)| [m]
+    position_error: FloatArray  # bar position - reference [m]
+    yaw_error: float  # bar heading - reference [rad]
+
+
+class FlightController:
+    def __init__(
+        self,
+        cfg: ControllerConfig,
+        limits: tuple[VehicleLimits, VehicleLimits],
+        xi_limit: float | None = None,
+        yaw_offsets: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
+        self.cfg = cfg
+        self.limits = limits
+        s_i = cfg.saturations.i_z
+        self.xi_limit = (
+            xi_limit if xi_limit is not None else (3.0 * s_i if s_i is not None else math.inf)
+        )
+        self.xi = [0.0, 0.0]
+        self.yaw_offsets = yaw_offsets
+        self._yaw_hold: tuple[float, float] | None = None
+        self._t_last: float | None = None
+
+    def reset_integrators(self) -> None:
+        self.xi = [0.0, 0.0]
+
+    def _integrate(self, t: float, z: FloatArray, ref: BarReference, cmd: MotionCommand) -> None:
+        if self._t_last is None:
+            self._t_last = t
+            return
+        dt = t - self._t_last
+        self._t_last = t
+        if not cmd.integrate or dt <= 0.0 or dt > 0.5:  # a gap longer than 0.5 s is not integrated
+            return
+        targets = vehicle_reference_positions(self.cfg.params, ref)
+        for i in (0, 1):
+            err = float(z[M.POS[i]][2] - (targets[i][2] + cmd.offsets[i][2]))
+            nxt = self.xi[i] + dt * err
+            if abs(nxt) <= self.xi_limit or abs(nxt) < abs(self.xi[i]):
+                self.xi[i] = nxt
+
+    def step(self, t: float, est: StateEstimate, cmd: MotionCommand) -> CycleOutput:
+        ref = cmd.reference
+        z = est.z((self.xi[0], self.xi[1]))
+        self._integrate(t, z, ref, cmd)
+        z_law = z.copy()
+        for i in (0, 1):
+            z_law[M.POS[i]] -= cmd.offsets[i]
+            z_law[M.VEL[i]] -= cmd.offset_rates[i]
+        z_law[M.XI1] = self.xi[0] * cmd.integral_scale
+        z_law[M.XI2] = self.xi[1] * cmd.integral_scale
+        cfg = self.cfg
+        if cmd.load_fraction != 1.0:
+            cfg = replace(cfg, m_hat=cfg.m_hat * min(1.0, max(0.0, cmd.load_fraction)))
+        out: ControlOutput = control_law(z_law, ref, cfg)
+        if cmd.yaw_hold is not None:
+            self._yaw_hold = cmd.yaw_hold
+        if self._yaw_hold is None:
+            self._yaw_hold = (est.vehicle_yaw(0), est.vehicle_yaw(1))
+        sps = []
+        for i in (0, 1):
+            lim = self.limits[i]
+            sps.append(
+                force_to_setpoint(
+                    out.u(i),
+                    est.vehicles[i].rotation[:, 2],
+                    self._yaw_hold[i],
+                    lim.thrust_model,
+                    lim.max_tilt,
+                    self.yaw_offsets[i],
+                    lim.min_thrust,
+                )
+            )
+        tensions = M.tensions(z, out.u_world, self.cfg.params)
+        cables = tuple(float(np.linalg.norm(M.cable_vector(z, self.cfg.params, i))) for i in (0, 1))
+        n = est.n
+        return CycleOutput(
+            t=t,
+            u_world=out.u_world,
+            setpoints=(sps[0], sps[1]),
+            saturation=out.saturation,
+            xi=(self.xi[0], self.xi[1]),
+            tensions=np.asarray(tensions, dtype=float),
+            cable_length_measured=(cables[0], cables[1]),
+            position_error=est.bar.position - np.asarray(ref.position),
+            yaw_error=_wrap(math.atan2(float(n[1]), float(n[0])) - ref.yaw),
+        )
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi

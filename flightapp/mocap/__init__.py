@@ -1,0 +1,1 @@
+"""Motion capture: the SITL wire format (wire.py) and its frame/unit conversions."""

@@ -14,9 +14,7 @@ import asyncio
 import logging
 import math
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -32,12 +30,11 @@ from flightapp.links.base import (
     LinkError,
     LinkSettings,
 )
+from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
 from flightapp.mavlink.modes import (
-    MAV_MODE_FLAG_SAFETY_ARMED,
     ModeIntent,
-    is_intent,
-    mode_name,
+    decode_param_value,
     set_mode_params,
 )
 from flightapp.mavlink.udp import UdpEndpoint
@@ -87,8 +84,9 @@ class PymavlinkLink:
             sg.timestamp = int((unix_time() - 1420070400) * 1e5)
             sg.allow_unsigned_callback = None
         self._ep = UdpEndpoint(parse_udp_url(settings.url), self._on_datagram)
-        self._status = AutopilotStatus()
-        self._statustexts: deque[str] = deque(maxlen=20)
+        self._tracker = StatusTracker(
+            settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
+        )
         self._connected = asyncio.Event()
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._params: dict[str, asyncio.Future[float]] = {}
@@ -124,15 +122,11 @@ class PymavlinkLink:
 
     def status(self) -> AutopilotStatus:
         self._refresh_connected()
-        return self._status
+        return self._tracker.status
 
     def _refresh_connected(self) -> None:
-        st = self._status
-        ok = st.heartbeat_age(self._clock.now()) <= self.settings.heartbeat_timeout
-        if ok != st.connected:
-            self._status = replace(st, connected=ok)
-            if not ok:
-                self._connected.clear()
+        if not self._tracker.refresh(self._clock.now()):
+            self._connected.clear()
 
     async def wait_connected(self, within: float) -> None:
         try:
@@ -174,43 +168,20 @@ class PymavlinkLink:
         if self._tlog is not None:
             self._tlog.write(self._unix_time(), bytes(msg.get_msgbuf()))
         now = self._clock.now()
-        st = self._status
+        tr = self._tracker
         if mtype == "HEARTBEAT":
-            custom = int(msg.custom_mode)
-            st = replace(
-                st,
-                connected=True,
-                last_heartbeat=now,
-                armed=bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
-                custom_mode=custom,
-                mode_name=mode_name(self.settings.flavour, custom),
-                in_attitude_mode=is_intent(self.settings.flavour, custom, ModeIntent.ATTITUDE),
-                system_status=int(msg.system_status),
-            )
-            self._status = st
+            tr.heartbeat(now, int(msg.base_mode), int(msg.custom_mode), int(msg.system_status))
             self._connected.set()
         elif mtype == "ATTITUDE":
-            self._status = replace(
-                st, attitude_ned=(msg.roll, msg.pitch, msg.yaw), attitude_time=now
-            )
+            tr.attitude(now, msg.roll, msg.pitch, msg.yaw)
         elif mtype == "LOCAL_POSITION_NED":
-            self._status = replace(st, position_ned=(msg.x, msg.y, msg.z))
+            tr.local_position(msg.x, msg.y, msg.z)
         elif mtype == "EXTENDED_SYS_STATE":
-            self._status = replace(st, landed_state=int(msg.landed_state))
+            tr.extended_state(int(msg.landed_state))
         elif mtype == "SYS_STATUS":
-            rem = int(msg.battery_remaining)
-            self._status = replace(
-                st,
-                battery_remaining=None if rem < 0 else rem,
-                battery_voltage=None
-                if msg.voltage_battery == 65535
-                else msg.voltage_battery / 1000.0,
-            )
+            tr.sys_status(int(msg.battery_remaining), int(msg.voltage_battery))
         elif mtype == "STATUSTEXT":
-            text = str(msg.text).rstrip("\x00")
-            self._statustexts.append(text)
-            self._status = replace(st, statustexts=tuple(self._statustexts))
-            log.info("%s: autopilot says: %s", self.settings.vehicle_id, text)
+            tr.statustext(str(msg.text))
         elif mtype == "COMMAND_ACK":
             fut = self._acks.get(int(msg.command))
             if fut is not None and not fut.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
@@ -219,7 +190,11 @@ class PymavlinkLink:
             name = str(msg.param_id).rstrip("\x00")
             pf = self._params.get(name)
             if pf is not None and not pf.done():
-                pf.set_result(float(msg.param_value))
+                pf.set_result(
+                    decode_param_value(
+                        self.settings.flavour, float(msg.param_value), int(msg.param_type)
+                    )
+                )
 
     # -- send ------------------------------------------------------------------------------
     def _send(self, msg: Any) -> bool:

@@ -7,6 +7,7 @@ custom_mode is the mode number itself (ArduCopter/mode.h).
 
 from __future__ import annotations
 
+import struct
 from enum import Enum
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
@@ -121,3 +122,21 @@ def is_intent(flavour: Flavour, custom_mode: int, intent: ModeIntent) -> bool:
         m, s = px4_split(custom_mode)
         return m == int(main) and (m != PX4_MAIN_AUTO or s == int(sub))
     return custom_mode == int(main)
+
+
+# MAV_PARAM_TYPE_* integer types (UINT8 .. INT32); REAL32 = 9
+_PARAM_INT_TYPES = {1, 2, 3, 4, 5, 6}
+
+
+def decode_param_value(flavour: Flavour, param_value: float, param_type: int) -> float:
+    """PARAM_VALUE.param_value as the parameter's number.
+
+    PX4 packs integer parameters bytewise into the float field (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE
+    _BYTEWISE); ArduPilot converts them with a C cast.
+    """
+    if flavour is Flavour.PX4 and param_type in _PARAM_INT_TYPES:
+        raw = struct.unpack("<i", struct.pack("<f", param_value))[0]
+        if param_type in (1, 3, 5):  # unsigned
+            raw &= {1: 0xFF, 3: 0xFFFF, 5: 0xFFFFFFFF}[param_type]
+        return float(raw)
+    return float(param_value)

@@ -1,0 +1,320 @@
+"""Vehicle link through MAVSDK (the native 4.x binding: the C++ MAVSDK core in-process).
+
+MAVSDK owns the connection, the heartbeats and command retransmission. The setpoints do NOT go
+through MAVSDK's Offboard plugin: that plugin re-sends the last setpoint at 20 Hz from its own thread,
+so a stalled flightapp loop would keep a stale attitude on the wire. flightapp instead sends one
+SET_ATTITUDE_TARGET per control cycle through MAVSDK's MavlinkDirect plugin (the same message PX4's
+Offboard plugin would send), and switches OFFBOARD with MAV_CMD_DO_SET_MODE. A stalled loop therefore
+stops the stream and PX4's COM_OF_LOSS_T failsafe acts, exactly as with the pymavlink backend.
+
+Limits (documented in docs/links.md): MAVSDK's timers run on the wall clock, so this backend only
+works at real time (speed 1); MAVSDK does not sign MAVLink 2 messages, so a config with a signing key
+is refused; the .tlog is re-encoded from the decoded messages (same content, the original sequence
+numbers are not preserved).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from flightapp.clock import Clock, ClockTimeout, wait_for
+from flightapp.flight.setpoints import AttitudeThrustSetpoint
+from flightapp.links.base import (
+    AutopilotStatus,
+    CommandResult,
+    FloatArray,
+    LinkCounters,
+    LinkError,
+    LinkSettings,
+)
+from flightapp.links.pymavlink_link import (
+    ATTITUDE_TARGET_IGNORE_BODY_RATES,
+    FORCE_ARM_MAGIC,
+    TELEMETRY_RATES_HZ,
+)
+from flightapp.links.status import StatusTracker
+from flightapp.log.flightlog import TlogWriter
+from flightapp.mavlink.modes import ModeIntent, decode_param_value, set_mode_params
+
+log = logging.getLogger(__name__)
+
+
+class MavsdkLink:
+    def __init__(
+        self,
+        settings: LinkSettings,
+        clock: Clock,
+        tlog: TlogWriter | None = None,
+        unix_time: Callable[[], float] = time.time,
+    ) -> None:
+        if settings.signing_key is not None:
+            raise LinkError(
+                f"{settings.vehicle_id}: the mavsdk backend cannot sign MAVLink 2 messages; use the "
+                "pymavlink backend for a signed link (flightapp will not fly a signed config unsigned)"
+            )
+        if getattr(clock, "speed", 1.0) != 1.0:
+            raise LinkError(
+                f"{settings.vehicle_id}: the mavsdk backend needs real time (clock speed 1)"
+            )
+        self.settings = settings
+        self.counters = LinkCounters()
+        self._clock = clock
+        self._tlog = tlog
+        self._unix_time = unix_time
+        self._tracker = StatusTracker(
+            settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
+        )
+        self._connected = asyncio.Event()
+        self._direct: Any = None  # mavsdk.plugins.mavlink_direct.MavlinkDirect (sync API)
+        self._params: dict[str, asyncio.Future[float]] = {}
+        self._tlog_mav: dict[tuple[int, int], Any] = {}
+        self._t0 = clock.now()
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+    async def run(self) -> None:
+        from mavsdk.asyncio import Configuration, Mavsdk
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+
+        self._loop = asyncio.get_running_loop()
+        cfg = Configuration.create_manual(
+            self.settings.own_system, self.settings.own_component, True
+        )
+        async with Mavsdk(cfg) as sdk:
+            await sdk.add_any_connection(self.settings.url)
+            system = None
+            while system is None:
+                system = await sdk.first_autopilot(timeout_s=1.0)
+            direct = MavlinkDirectAsync(system)
+            self._direct = direct._plugin
+            handle = self._direct.subscribe_message("", self._from_mavsdk_thread)
+            try:
+                while True:
+                    if not self._tracker.refresh(self._clock.now()):
+                        self._connected.clear()
+                    await self._clock.sleep(0.2)
+            finally:
+                self._direct.unsubscribe_message(handle)
+                self._direct = None
+
+    async def close(self) -> None:
+        if self._tlog is not None:
+            self._tlog.flush()
+
+    def status(self) -> AutopilotStatus:
+        if not self._tracker.refresh(self._clock.now()):
+            self._connected.clear()
+        return self._tracker.status
+
+    async def wait_connected(self, within: float) -> None:
+        try:
+            await wait_for(self._clock, asyncio.ensure_future(self._connected.wait()), within)
+        except ClockTimeout:
+            raise LinkError(
+                f"{self.settings.vehicle_id}: no HEARTBEAT from system {self.settings.target_system} "
+                f"on {self.settings.url} within {within:g} s (mavsdk)"
+            ) from None
+        for msg_id, hz in TELEMETRY_RATES_HZ.items():
+            await self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
+
+    # -- receive (MAVSDK calls back on its own thread) ---------------------------------------
+    def _from_mavsdk_thread(self, msg: Any, _user: Any) -> None:
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(
+                self._on_message, msg.message_name, msg.system_id, msg.component_id, msg.fields_json
+            )
+
+    def _on_message(self, name: str, sysid: int, compid: int, fields_json: str) -> None:
+        if sysid != self.settings.target_system or compid != self.settings.target_component:
+            self.counters.rx_foreign += 1
+            return
+        try:
+            f = json.loads(fields_json)
+        except ValueError:
+            self.counters.rx_bad += 1
+            return
+        self.counters.rx_packets += 1
+        if self._tlog is not None:
+            self._tlog_write(name, sysid, compid, f)
+        now = self._clock.now()
+        tr = self._tracker
+        try:
+            if name == "HEARTBEAT":
+                tr.heartbeat(
+                    now, int(f["base_mode"]), int(f["custom_mode"]), int(f["system_status"])
+                )
+                self._connected.set()
+            elif name == "ATTITUDE":
+                tr.attitude(now, float(f["roll"]), float(f["pitch"]), float(f["yaw"]))
+            elif name == "LOCAL_POSITION_NED":
+                tr.local_position(float(f["x"]), float(f["y"]), float(f["z"]))
+            elif name == "EXTENDED_SYS_STATE":
+                tr.extended_state(int(f["landed_state"]))
+            elif name == "SYS_STATUS":
+                tr.sys_status(int(f["battery_remaining"]), int(f["voltage_battery"]))
+            elif name == "STATUSTEXT":
+                tr.statustext(str(f["text"]))
+            elif name == "PARAM_VALUE":
+                pname = str(f["param_id"]).rstrip("\x00")
+                pf = self._params.get(pname)
+                if pf is not None and not pf.done():
+                    pf.set_result(
+                        decode_param_value(
+                            self.settings.flavour, float(f["param_value"]), int(f["param_type"])
+                        )
+                    )
+        except (KeyError, TypeError, ValueError):
+            self.counters.rx_bad += 1
+
+    def _tlog_write(self, name: str, sysid: int, compid: int, fields: dict[str, Any]) -> None:
+        cls = getattr(mavlink, f"MAVLink_{name.lower()}_message", None)
+        if cls is None or self._tlog is None:
+            return
+        mav = self._tlog_mav.get((sysid, compid))
+        if mav is None:
+            mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+            self._tlog_mav[(sysid, compid)] = mav
+        try:
+            args = [
+                fields[n] if not isinstance(fields[n], str) else fields[n].encode()
+                for n in cls.fieldnames
+            ]
+            self._tlog.write(self._unix_time(), cls(*args).pack(mav))
+        except (KeyError, TypeError, ValueError, AttributeError, mavlink.MAVError):
+            pass
+
+    # -- send ------------------------------------------------------------------------------
+    def _message(self, name: str, fields: dict[str, Any]) -> Any:
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        return MavlinkMessage(
+            name,
+            self.settings.own_system,
+            self.settings.own_component,
+            self.settings.target_system,
+            self.settings.target_component,
+            json.dumps(fields),
+        )
+
+    def _send(self, name: str, fields: dict[str, Any]) -> bool:
+        if self._direct is None:
+            return False
+        try:
+            self._direct.send_message(self._message(name, fields))
+        except Exception as exc:
+            log.debug("%s: send %s failed: %s", self.settings.vehicle_id, name, exc)
+            return False
+        return True
+
+    async def command(self, command: int, *params: float) -> CommandResult:
+        if self._direct is None:
+            return CommandResult(False, None, "not connected")
+        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+        fields = {
+            "target_system": self.settings.target_system,
+            "target_component": self.settings.target_component,
+            "command": command,
+            "confirmation": 0,
+            **{f"param{k + 1}": float(v) for k, v in enumerate(p)},
+        }
+        self.counters.tx_commands += 1
+        direct, msg = self._direct, self._message("COMMAND_LONG", fields)
+        try:
+            ack = await asyncio.get_running_loop().run_in_executor(
+                None, lambda: direct.send_command(msg)
+            )
+        except Exception as exc:
+            return CommandResult(False, None, f"no COMMAND_ACK ({exc})")
+        try:
+            result = int(json.loads(ack.fields_json)["result"])
+        except (ValueError, KeyError, TypeError):
+            return CommandResult(False, None, "no COMMAND_ACK")
+        name = (
+            mavlink.enums["MAV_RESULT"][result].name
+            if result in mavlink.enums["MAV_RESULT"]
+            else str(result)
+        )
+        return CommandResult(result == mavlink.MAV_RESULT_ACCEPTED, result, name)
+
+    async def arm(self, force: bool = False) -> CommandResult:
+        return await self.command(
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE_ARM_MAGIC if force else 0.0
+        )
+
+    async def disarm(self, force: bool = False) -> CommandResult:
+        return await self.command(
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_ARM_MAGIC if force else 0.0
+        )
+
+    async def set_mode(self, intent: ModeIntent) -> CommandResult:
+        return await self.command(
+            mavlink.MAV_CMD_DO_SET_MODE, *set_mode_params(self.settings.flavour, intent)
+        )
+
+    async def read_param(self, name: str) -> float | None:
+        loop = asyncio.get_running_loop()
+        for _attempt in range(self.settings.command_retries):
+            fut: asyncio.Future[float] = loop.create_future()
+            self._params[name] = fut
+            self._send(
+                "PARAM_REQUEST_READ",
+                {
+                    "target_system": self.settings.target_system,
+                    "target_component": self.settings.target_component,
+                    "param_id": name,
+                    "param_index": -1,
+                },
+            )
+            try:
+                return await wait_for(self._clock, fut, self.settings.command_timeout)
+            except ClockTimeout:
+                continue
+            finally:
+                self._params.pop(name, None)
+        return None
+
+    def send_attitude_target(self, sp: AttitudeThrustSetpoint) -> None:
+        self.counters.tx_setpoints += 1
+        self._send(
+            "SET_ATTITUDE_TARGET",
+            {
+                "time_boot_ms": int((self._clock.now() - self._t0) * 1000) & 0xFFFFFFFF,
+                "target_system": self.settings.target_system,
+                "target_component": self.settings.target_component,
+                "type_mask": ATTITUDE_TARGET_IGNORE_BODY_RATES,
+                "q": [float(x) for x in sp.q_ned_frd],
+                "body_roll_rate": 0.0,
+                "body_pitch_rate": 0.0,
+                "body_yaw_rate": 0.0,
+                "thrust": float(sp.thrust),
+                "thrust_body": [0.0, 0.0, 0.0],
+            },
+        )
+
+    def send_vision(self, position_ned: FloatArray, rpy_ned: tuple[float, float, float]) -> None:
+        p = np.asarray(position_ned, dtype=float)
+        self.counters.tx_vision += 1
+        self._send(
+            "VISION_POSITION_ESTIMATE",
+            {
+                "usec": int((self._clock.now() - self._t0) * 1e6),
+                "x": float(p[0]),
+                "y": float(p[1]),
+                "z": float(p[2]),
+                "roll": rpy_ned[0],
+                "pitch": rpy_ned[1],
+                "yaw": rpy_ned[2],
+                "covariance": [math.nan] + [0.0] * 20,
+                "reset_counter": 0,
+            },
+        )

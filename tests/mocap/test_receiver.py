@@ -1,0 +1,102 @@
+"""The runtime's mocap receiver over real UDP on loopback."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+
+import pytest
+
+from flightapp.clock import WallClock
+from flightapp.mocap.receiver import BodyMap, MocapReceiver
+from flightapp.mocap.wire import RigidBodyPose, encode_frame, make_frame
+
+BODIES = BodyMap("bar", ("astec", "tarot"))
+
+
+def _frame(k: int, valid_tarot: bool = True) -> bytes:
+    bodies = [
+        RigidBodyPose(1, "bar", (0.1 * k, 0.0, 0.4), (1.0, 0.0, 0.0, 0.0)),
+        RigidBodyPose(2, "astec", (1.0, 0.0, 1.8), (1.0, 0.0, 0.0, 0.0)),
+        RigidBodyPose(3, "tarot", (-1.0, 0.0, 1.6), (1.0, 0.0, 0.0, 0.0), valid_tarot),
+    ]
+    return encode_frame(make_frame(k, 1000 * k, bodies, latency_us=2500))
+
+
+async def _open(rx: MocapReceiver) -> tuple[socket.socket, tuple[str, int]]:
+    port = await rx.open("127.0.0.1", 0)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    return tx, ("127.0.0.1", port)
+
+
+async def _settle() -> None:
+    for _ in range(20):
+        await asyncio.sleep(0.005)
+
+
+@pytest.mark.asyncio
+async def test_newest_frame_wins_and_skips_are_counted() -> None:
+    rx = MocapReceiver(BODIES, WallClock())
+    tx, addr = await _open(rx)
+    try:
+        for k in range(1, 11):
+            tx.sendto(_frame(k), addr)
+        await _settle()
+        obs = await asyncio.wait_for(rx.slot.take_newer(), 1.0)
+        assert obs.frame_number == 10
+        assert obs.bar is not None
+        assert obs.bar.position[0] == pytest.approx(1.0)
+        assert obs.latency == pytest.approx(0.0025)
+        assert rx.counters.accepted == 10
+        assert rx.counters.skipped == 9
+        # nothing newer yet: take_newer waits
+        with pytest.raises(TimeoutError):
+            await asyncio.wait_for(rx.slot.take_newer(), 0.05)
+    finally:
+        tx.close()
+        rx.close()
+
+
+@pytest.mark.asyncio
+async def test_stale_malformed_and_foreign_datagrams_are_dropped_and_counted() -> None:
+    rx = MocapReceiver(BODIES, WallClock(), allow_from=frozenset({"127.0.0.1"}))
+    tx, addr = await _open(rx)
+    try:
+        tx.sendto(_frame(5), addr)
+        tx.sendto(_frame(4), addr)  # older: dropped
+        tx.sendto(b"\x00" * 40, addr)  # garbage
+        tx.sendto(_frame(6)[:-7], addr)  # truncated
+        await _settle()
+        assert rx.counters.accepted == 1
+        assert rx.counters.stale == 1
+        assert sum(rx.counters.rejected.values()) == 2
+        obs = rx.slot.peek()
+        assert obs is not None
+        assert obs.frame_number == 5
+    finally:
+        tx.close()
+        rx.close()
+    rx2 = MocapReceiver(BODIES, WallClock(), allow_from=frozenset({"10.1.2.3"}))
+    tx2, addr2 = await _open(rx2)
+    try:
+        tx2.sendto(_frame(1), addr2)
+        await _settle()
+        assert rx2.counters.foreign == 1
+        assert rx2.slot.peek() is None
+    finally:
+        tx2.close()
+        rx2.close()
+
+
+@pytest.mark.asyncio
+async def test_an_invalid_body_is_reported_missing() -> None:
+    rx = MocapReceiver(BODIES, WallClock())
+    tx, addr = await _open(rx)
+    try:
+        tx.sendto(_frame(1, valid_tarot=False), addr)
+        obs = await asyncio.wait_for(rx.slot.take_newer(), 1.0)
+        assert obs.vehicles[0] is not None
+        assert obs.vehicles[1] is None
+    finally:
+        tx.close()
+        rx.close()

@@ -1,0 +1,637 @@
+"""Typed config and mission documents (format_version 1), pydantic v2, strict.
+
+Every model forbids unknown keys and reads numbers strictly (a quoted "2.2" is not a number, nor is
+true). Units are SI except where a field name says otherwise (yaw_deg, max_tilt_deg, rate_hz).
+Relational checks (d1 != d2, attachment points on the bar, ...) are made once the fields they relate
+are themselves valid; they raise `FieldIssues`, which names the exact sub-field, so that the loader
+can report e.g. `vehicles[1].d` rather than `vehicles`.
+
+The models convert to the core dataclasses (flightapp.core.params) with `to_core`-style methods; the
+loader wraps a validated document in `flightapp.config.loader.Mission`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+from flightapp.core.params import (
+    G_STANDARD,
+    BarReference,
+    BaseGains,
+    Saturations,
+    SystemParams,
+    VehicleGains,
+    VehicleParams,
+)
+from flightapp.core.thrust import ThrustModel
+
+FORMAT_VERSION = 1
+
+Loc = tuple[str | int, ...]
+
+
+class FieldIssues(ValueError):
+    """Raised by validators to report problems at sub-paths of the validated value."""
+
+    def __init__(self, issues: list[tuple[Loc, str]]) -> None:
+        self.issues = issues
+        super().__init__("; ".join(reason for _, reason in issues))
+
+
+def _raise(issues: list[tuple[Loc, str]]) -> None:
+    if issues:
+        raise FieldIssues(issues)
+
+
+Real = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
+NonNegative = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
+Text = Annotated[str, Field(strict=True)]
+NonEmptyText = Annotated[str, Field(strict=True, min_length=1)]
+Identifier = Annotated[str, Field(strict=True, pattern=r"^[A-Za-z][A-Za-z0-9_-]*$", max_length=32)]
+Vec3 = tuple[Real, Real, Real]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+# --------------------------------------------------------------------------------------- vehicles
+
+
+class ThrustModelConfig(Strict):
+    """Normalized throttle -> thrust, PX4's THR_MDL_FAC form (flightapp.core.thrust.ThrustModel)."""
+
+    max_thrust_n: Positive = Field(description="total thrust at full throttle [N]")
+    curve: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=1.0)] = Field(
+        0.0, description="a in F = F_max ((1 - a) t + a t^2); 0 linear, 1 quadratic"
+    )
+
+    def to_core(self) -> ThrustModel:
+        return ThrustModel(max_thrust=self.max_thrust_n, curve=self.curve)
+
+
+_MAVSDK_URL = re.compile(r"^(udp|udpin|udpout|tcp|tcpin|tcpout|serial)://\S*$")
+_PYMAVLINK_URL = re.compile(r"^((udp|udpin|udpout|udpbcast|tcp|tcpin):\S+|/\S+|COM\d+)$")
+
+
+class AutopilotLink(Strict):
+    """How the ground station talks to this vehicle's autopilot."""
+
+    backend: Literal["mavsdk", "pymavlink"]
+    flavour: Literal["px4", "ardupilot"]
+    url: NonEmptyText = Field(
+        description="mavsdk: udpin://0.0.0.0:14540, tcpout://host:5760, serial:///dev/ttyUSB0:57600; "
+        "pymavlink: udpin:0.0.0.0:14550, tcp:host:5760, /dev/ttyUSB0"
+    )
+    system_id: Annotated[int, Field(strict=True, ge=1, le=255)] = 1
+    component_id: Annotated[int, Field(strict=True, ge=0, le=255)] = 1
+
+    @model_validator(mode="after")
+    def _url_matches_backend(self) -> AutopilotLink:
+        if self.backend == "mavsdk" and not _MAVSDK_URL.match(self.url):
+            _raise([(("url",), f"{self.url!r} is not a MAVSDK connection url "
+                     "(e.g. udpin://0.0.0.0:14540, tcpout://127.0.0.1:5760, serial:///dev/ttyACM0:57600)")])
+        if self.backend == "pymavlink" and not _PYMAVLINK_URL.match(self.url):
+            _raise([(("url",), f"{self.url!r} is not a pymavlink connection string "
+                     "(e.g. udpin:0.0.0.0:14550, tcp:127.0.0.1:5760, /dev/ttyUSB0)")])
+        return self
+
+
+class VehicleConfig(Strict):
+    """One multirotor: the model's point mass on a cable (section III) plus its hardware."""
+
+    id: Identifier = Field(description="short name, used in --set paths and gains.per_vehicle")
+    description: Text = ""
+    mass: Positive = Field(description="m_i [kg]")
+    cable_length: Positive = Field(description="l_i [m]")
+    d: Real = Field(description="attachment point on the bar, signed, from its centre of mass [m]")
+    thrust: ThrustModelConfig
+    link: AutopilotLink
+
+    @field_validator("d")
+    @classmethod
+    def _on_the_bar(cls, d: float, info: ValidationInfo) -> float:
+        # The loader passes the raw bar length (when it is a valid number) in the validation context,
+        # so that this check runs even when another field of the system is invalid.
+        length = (info.context or {}).get("bar_length")
+        if isinstance(length, float) and (reason := off_bar_reason(d, length)):
+            raise ValueError(reason)
+        return d
+
+
+def off_bar_reason(d: float, length: float) -> str | None:
+    if abs(d) > length / 2 + 1e-12:
+        return f"{_fmt(d)} m is off the bar (|d| <= bar.length/2 = {_fmt(length / 2)} m)"
+    return None
+
+
+# -------------------------------------------------------------------------------------------- bar
+
+
+class PointMass(Strict):
+    mass: Positive = Field(description="[kg]")
+    position: Real = Field(description="along the bar, signed, from the rod's centre [m]")
+
+
+class BarGeometry(Strict):
+    """A uniform rod plus point masses; J = rod_mass L^2 / 12 + sum m_k x_k^2."""
+
+    rod_mass: NonNegative | None = Field(
+        None, description="uniform rod [kg]; default: bar.mass minus the point masses"
+    )
+    point_masses: list[PointMass] = Field(default_factory=list)
+
+
+class BarConfig(Strict):
+    mass: Positive = Field(description="m [kg], everything rigidly attached to the bar")
+    length: Positive = Field(description="[m]")
+    inertia: Positive | None = Field(
+        None, description="J about the centre of mass, perpendicular to the bar [kg m^2]"
+    )
+    geometry: BarGeometry | None = None
+
+    @model_validator(mode="after")
+    def _inertia_xor_geometry(self) -> BarConfig:
+        if (self.inertia is None) == (self.geometry is None):
+            _raise([((), "give exactly one of 'inertia' (kg m^2) or 'geometry' (rod + point masses)")])
+        geo = self.geometry
+        if geo is None:
+            return self
+        issues: list[tuple[Loc, str]] = []
+        half = self.length / 2
+        for k, pm in enumerate(geo.point_masses):
+            if abs(pm.position) > half + 1e-12:
+                issues.append(((("geometry", "point_masses", k, "position")),
+                               f"{_fmt(pm.position)} m is off the bar (|position| <= length/2 = {_fmt(half)} m)"))
+        points = sum(pm.mass for pm in geo.point_masses)
+        rod = self.mass - points if geo.rod_mass is None else geo.rod_mass
+        if geo.rod_mass is None and rod < -1e-9:
+            issues.append((("geometry", "point_masses"),
+                           f"the point masses ({_fmt(points)} kg) weigh more than the bar ({_fmt(self.mass)} kg)"))
+        if geo.rod_mass is not None and abs(rod + points - self.mass) > 1e-6 * max(1.0, self.mass):
+            issues.append((("geometry", "rod_mass"),
+                           f"rod {_fmt(rod)} kg + point masses {_fmt(points)} kg = {_fmt(rod + points)} kg "
+                           f"differs from bar.mass = {_fmt(self.mass)} kg"))
+        moment = sum(pm.mass * pm.position for pm in geo.point_masses)
+        if abs(moment) > 1e-3 * self.mass:
+            issues.append((("geometry", "point_masses"),
+                           f"the point masses move the centre of mass {_fmt(moment / self.mass)} m off the "
+                           "rod's centre; positions and attachment points are measured from the centre "
+                           "of mass, so the geometry must balance (within 1 mm)"))
+        _raise(issues)
+        return self
+
+    def moment_of_inertia(self) -> float:
+        """J [kg m^2]: given, or from the geometry (uniform rod + point masses about the centre)."""
+        if self.geometry is None:
+            assert self.inertia is not None
+            return self.inertia
+        geo = self.geometry
+        points = sum(pm.mass for pm in geo.point_masses)
+        rod = self.mass - points if geo.rod_mass is None else geo.rod_mass
+        return rod * self.length**2 / 12.0 + sum(pm.mass * pm.position**2 for pm in geo.point_masses)
+
+
+# ------------------------------------------------------------------------------------------ gains
+
+GAIN_NAMES = ("k_r", "kp_x", "kd_x", "kp_y", "kd_y", "kp_psi", "kd_psi", "kp_z", "kd_z", "ki_z")
+
+
+class GainSet(Strict):
+    """The ten gains of eq. 13 + eq. 7 (SI: k_r, kd_* [1/s], kp_* [1/s^2], ki_z [1/s^3])."""
+
+    k_r: Positive
+    kp_x: Real
+    kd_x: Real
+    kp_y: Real
+    kd_y: Real
+    kp_psi: Real
+    kd_psi: Real
+    kp_z: Real
+    kd_z: Real
+    ki_z: Real
+
+    def to_base(self) -> BaseGains:
+        return BaseGains(**self.model_dump())
+
+    def to_vehicle(self) -> VehicleGains:
+        return VehicleGains(**self.model_dump())
+
+
+class GainsConfig(Strict):
+    base: GainSet | None = Field(None, description="base gains: per-vehicle gains by design_gains")
+    per_vehicle: dict[str, GainSet] | None = Field(None, description="vehicle id -> explicit gains")
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> GainsConfig:
+        if (self.base is None) == (self.per_vehicle is None):
+            _raise([((), "give exactly one of 'base' (designed per vehicle) or 'per_vehicle' (explicit)")])
+        return self
+
+
+class SaturationsConfig(Strict):
+    """Levels s of eq. 14, sigma(x, s) = s x / sqrt(s^2 + x^2); omitted: unsaturated."""
+
+    p_x: Positive | None = Field(None, description="[m]")
+    d_x: Positive | None = Field(None, description="[m/s]")
+    p_y: Positive | None = Field(None, description="[m]")
+    d_y: Positive | None = Field(None, description="[m/s]")
+    omega_y: Positive | None = Field(None, description="[rad/s]")
+    p_z: Positive | None = Field(None, description="[m]")
+    d_z: Positive | None = Field(None, description="[m/s]")
+    i_z: Positive | None = Field(None, description="[m s]")
+
+    def to_core(self) -> Saturations:
+        return Saturations(**self.model_dump())
+
+
+def _m_hat(value: Any) -> float | str:
+    if isinstance(value, str):
+        if value in ("known", "unknown"):
+            return value
+        raise ValueError(f"must be a mass in kg, 'known' (= bar.mass) or 'unknown' (= 0), got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"must be a mass in kg, 'known' or 'unknown', got {value!r}")
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"must be a finite mass >= 0 kg, got {value!r}")
+    return float(value)
+
+
+MHat = Annotated[float | Literal["known", "unknown"], PlainValidator(_m_hat)]
+
+
+# ------------------------------------------------------------------------------------------- plan
+
+
+class GotoStep(Strict):
+    """Move the bar's reference to a pose (Remark 1): p* [m] world ENU, heading of n* [deg]."""
+
+    position: Vec3
+    yaw_deg: Real
+    at: NonNegative | None = Field(None, description="start time, from the plan's start [s]")
+    duration: Positive | None = Field(None, description="how long the step lasts [s]")
+    transition: Literal["step", "minjerk"] = "step"
+    transition_time: Positive | None = Field(None, description="minjerk only: time to reach the pose [s]")
+
+    @model_validator(mode="after")
+    def _transition(self) -> GotoStep:
+        if self.transition == "minjerk" and self.transition_time is None:
+            _raise([(("transition_time",), "required with transition: minjerk")])
+        if self.transition == "step" and self.transition_time is not None:
+            _raise([(("transition_time",), "only meaningful with transition: minjerk")])
+        return self
+
+    def reference(self) -> BarReference:
+        return BarReference(position=self.position, yaw=math.radians(self.yaw_deg))
+
+
+class HoldStep(Strict):
+    """Keep the previous pose."""
+
+    at: NonNegative | None = None
+    duration: Positive | None = None
+
+
+class LandStep(Strict):
+    """Put the bar down below the last pose and land both vehicles (last step only)."""
+
+    at: NonNegative | None = None
+
+
+StepKind = Literal["goto", "hold", "land"]
+
+
+class PlanStep(Strict):
+    """One step, written as a one-key mapping: {goto: {...}}, {hold: {...}} or {land: {}} (or `land`)."""
+
+    goto: GotoStep | None = None
+    hold: HoldStep | None = None
+    land: LandStep | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _bare_word(cls, data: Any) -> Any:
+        if data == "land":
+            return {"land": {}}
+        return data
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> PlanStep:
+        if sum(s is not None for s in (self.goto, self.hold, self.land)) != 1:
+            _raise([((), "a step is exactly one of {goto: ...}, {hold: ...}, {land: ...}")])
+        return self
+
+    @property
+    def kind(self) -> StepKind:
+        return "goto" if self.goto is not None else "hold" if self.hold is not None else "land"
+
+    @property
+    def timing(self) -> GotoStep | HoldStep | LandStep:
+        step = self.goto or self.hold or self.land
+        assert step is not None
+        return step
+
+
+@dataclass(frozen=True, slots=True)
+class TimedStep:
+    """A plan step placed on the time axis (see Plan.timeline)."""
+
+    index: int
+    kind: StepKind
+    start: float  # [s] from the plan's start
+    end: float | None  # None: open-ended (last step)
+    target: Vec3  # bar position reference p* [m] in force during the step (after its transition)
+    yaw_deg: float
+    transition: Literal["step", "minjerk"]
+    transition_time: float  # [s], 0 for step
+
+    def reference(self) -> BarReference:
+        return BarReference(position=self.target, yaw=math.radians(self.yaw_deg))
+
+
+class Plan(Strict):
+    steps: list[PlanStep] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Plan:
+        _raise([(("steps", *loc), reason) for loc, reason in _timeline_issues(self.steps)])
+        return self
+
+    def timeline(self) -> tuple[TimedStep, ...]:
+        """Start/end time and pose of every step (docs/config.md, "Timing").
+
+        start: `at`, else the previous step's end. end: start + duration; else the next step's `at`;
+        else, for a goto, start + transition_time; None for an open-ended last step.
+        """
+        starts, ends = _times(self.steps)
+        out: list[TimedStep] = []
+        pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        yaw = 0.0
+        for k, step in enumerate(self.steps):
+            s = starts[k]
+            assert s is not None  # guaranteed by validation
+            trans: Literal["step", "minjerk"] = "step"
+            ttime = 0.0
+            if step.goto is not None:
+                pos, yaw = step.goto.position, step.goto.yaw_deg
+                trans, ttime = step.goto.transition, step.goto.transition_time or 0.0
+            out.append(TimedStep(index=k, kind=step.kind, start=s, end=ends[k], target=pos,
+                                 yaw_deg=yaw, transition=trans, transition_time=ttime))
+        return tuple(out)
+
+
+def _times(steps: list[PlanStep]) -> tuple[list[float | None], list[float | None]]:
+    """Start and end of each step (None: undefined, or open-ended for the last one)."""
+    starts: list[float | None] = []
+    ends: list[float | None] = []
+    prev_end: float | None = 0.0
+    n = len(steps)
+    for k, step in enumerate(steps):
+        t = step.timing
+        start = t.at if t.at is not None else prev_end
+        dur: float | None = getattr(t, "duration", None)
+        nxt_at = steps[k + 1].timing.at if k + 1 < n else None
+        end: float | None
+        if start is None:
+            end = None
+        elif dur is not None:
+            end = start + dur
+        elif nxt_at is not None:
+            end = nxt_at
+        elif step.goto is not None and k + 1 < n:
+            end = start + (step.goto.transition_time or 0.0)
+        else:
+            end = None
+        starts.append(start)
+        ends.append(end)
+        prev_end = end
+    return starts, ends
+
+
+def _timeline_issues(steps: list[PlanStep]) -> list[tuple[Loc, str]]:
+    issues: list[tuple[Loc, str]] = []
+    if steps[0].kind != "goto":
+        issues.append(((0,), "the first step must be a goto (it sets the initial bar pose)"))
+    for k, step in enumerate(steps):
+        if step.kind == "land" and k != len(steps) - 1:
+            issues.append(((k, "land"), "land must be the last step"))
+    starts, ends = _times(steps)
+    for k, step in enumerate(steps):
+        at = step.timing.at
+        loc: Loc = (k, step.kind)
+        if starts[k] is None:
+            issues.append((loc, f"start time undefined: give it 'at', or give step {k - 1} a 'duration'"))
+            continue
+        if k == 0 or at is None:
+            continue
+        prev_start, prev_end = starts[k - 1], ends[k - 1]
+        prev_has_duration = getattr(steps[k - 1].timing, "duration", None) is not None
+        if prev_start is not None and at <= prev_start:
+            issues.append(((*loc, "at"), f"{_fmt(at)} s is not after step {k - 1}'s start ({_fmt(prev_start)} s)"))
+        elif prev_has_duration and prev_end is not None and at < prev_end - 1e-9:
+            issues.append(((*loc, "at"), f"{_fmt(at)} s is before step {k - 1} ends ({_fmt(prev_end)} s)"))
+    for k, step in enumerate(steps):
+        g = step.goto
+        s, e = starts[k], ends[k]
+        if g is not None and g.transition_time is not None and s is not None and e is not None \
+                and g.transition_time > e - s + 1e-9:
+            issues.append(((k, "goto", "transition_time"),
+                           f"{_fmt(g.transition_time)} s is longer than the step ({_fmt(e - s)} s)"))
+    return issues
+
+
+# -------------------------------------------------------------------- mocap / safety / sim (minimal)
+
+
+class MocapConfig(Strict):
+    """Motion capture source (provisional: the mocap issue grows this section)."""
+
+    system: Literal["qualisys", "vicon", "optitrack", "sim"]
+    host: NonEmptyText | None = None
+    rate_hz: Positive = 100.0
+    bar_body: NonEmptyText = "bar"
+    vehicle_bodies: dict[str, NonEmptyText] = Field(
+        default_factory=dict, description="vehicle id -> rigid-body name (default: the id)"
+    )
+
+
+class Geofence(Strict):
+    """Axis-aligned box in the world frame (ENU) [m]."""
+
+    min: Vec3
+    max: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Geofence:
+        bad = [a for a, lo, hi in zip("xyz", self.min, self.max, strict=True) if not lo < hi]
+        if bad:
+            _raise([(("max",), f"max must exceed min on every axis (not on {', '.join(bad)})")])
+        return self
+
+    def contains(self, p: tuple[float, float, float]) -> bool:
+        return all(lo <= x <= hi for x, lo, hi in zip(p, self.min, self.max, strict=True))
+
+
+class SafetyConfig(Strict):
+    """Flight limits (provisional: the safety issue grows this section)."""
+
+    geofence: Geofence | None = Field(None, description="the bar's reference must stay inside")
+    max_tilt_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, lt=90)] = 35.0
+    max_speed: Positive | None = Field(None, description="[m/s]")
+
+
+class SimConfig(Strict):
+    """Software-in-the-loop options (provisional: the sim issue grows this section)."""
+
+    speed: Positive = Field(1.0, description="simulated seconds per wall second")
+    seed: Annotated[int, Field(strict=True, ge=0)] = 0
+    duration: Positive | None = Field(None, description="[s]; default: the plan's length")
+
+
+# ----------------------------------------------------------------------------------- documents
+
+SYSTEM_KEYS = ("g", "bar", "vehicles", "gains", "saturations", "m_hat")
+MISSION_ONLY_KEYS = ("name", "plan", "mocap", "safety", "sim")
+
+
+class SystemConfig(Strict):
+    """The physical system and its controller: what `flightapp check` certifies."""
+
+    format_version: Literal[1]
+    description: Text = ""
+    # order matters: validators of later fields see the earlier ones (info.data)
+    g: Positive = Field(G_STANDARD, description="[m/s^2]")
+    bar: BarConfig
+    vehicles: list[VehicleConfig] = Field(min_length=2, max_length=2)
+    gains: GainsConfig
+    saturations: SaturationsConfig = Field(default_factory=SaturationsConfig)
+    m_hat: MHat = "known"
+
+    @field_validator("vehicles")
+    @classmethod
+    def _vehicles(cls, vs: list[VehicleConfig], info: ValidationInfo) -> list[VehicleConfig]:
+        issues: list[tuple[Loc, str]] = []
+        if vs[0].id == vs[1].id:
+            issues.append(((1, "id"), f"duplicate vehicle id {vs[1].id!r}"))
+        d1, d2 = vs[0].d, vs[1].d
+        if d1 == d2:
+            issues.append(((1, "d"), f"equals vehicles[0].d = {_fmt(d1)} m: the attachment points must differ"))
+        elif d1 * d2 >= 0:
+            issues.append(((1, "d"), f"d1 = {_fmt(d1)} m and d2 = {_fmt(d2)} m: the centre of mass must lie "
+                           "strictly between the attachment points (else a cable is slack at hover)"))
+        bar: BarConfig | None = info.data.get("bar")
+        if bar is not None:
+            for i, v in enumerate(vs):
+                if reason := off_bar_reason(v.d, bar.length):
+                    issues.append(((i, "d"), reason))
+        g: float | None = info.data.get("g")
+        if bar is not None and g is not None and d1 != d2:
+            for i, v in enumerate(vs):
+                dj = vs[1 - i].d
+                hover = (v.mass + bar.mass * dj / (dj - v.d)) * g
+                if v.thrust.max_thrust_n <= hover:
+                    issues.append(((i, "thrust", "max_thrust_n"),
+                                   f"{_fmt(v.thrust.max_thrust_n)} N does not exceed the hover thrust "
+                                   f"{_fmt(hover)} N (vehicle plus its share of the bar)"))
+        a, b = vs[0].link, vs[1].link
+        if a.url == b.url and a.system_id == b.system_id:
+            issues.append(((1, "link", "system_id"),
+                           f"both vehicles are system {a.system_id} on {a.url!r}: give them distinct system ids"))
+        _raise(issues)
+        return vs
+
+    @field_validator("gains")
+    @classmethod
+    def _gains_ids(cls, gains: GainsConfig, info: ValidationInfo) -> GainsConfig:
+        vs: list[VehicleConfig] | None = info.data.get("vehicles")
+        if gains.per_vehicle is None or vs is None:
+            return gains
+        ids = [v.id for v in vs]
+        issues: list[tuple[Loc, str]] = []
+        for key in gains.per_vehicle:
+            if key not in ids:
+                issues.append((("per_vehicle", key), f"no vehicle with id {key!r} (ids: {', '.join(ids)})"))
+        for vid in ids:
+            if vid not in gains.per_vehicle:
+                issues.append((("per_vehicle",), f"missing the gains of vehicle {vid!r}"))
+        _raise(issues)
+        return gains
+
+    # ----------------------------------------------------------------- conversion to the core
+
+    @property
+    def vehicle_ids(self) -> tuple[str, str]:
+        return self.vehicles[0].id, self.vehicles[1].id
+
+    def system_params(self) -> SystemParams:
+        v = tuple(VehicleParams(mass=x.mass, cable_length=x.cable_length, d=x.d) for x in self.vehicles)
+        return SystemParams(m=self.bar.mass, J=self.bar.moment_of_inertia(), vehicles=(v[0], v[1]), g=self.g)
+
+    def m_hat_value(self) -> float:
+        if self.m_hat == "known":
+            return self.bar.mass
+        if self.m_hat == "unknown":
+            return 0.0
+        return float(self.m_hat)
+
+    def base_gains(self) -> BaseGains | None:
+        return None if self.gains.base is None else self.gains.base.to_base()
+
+    def thrust_models(self) -> tuple[ThrustModel, ThrustModel]:
+        return self.vehicles[0].thrust.to_core(), self.vehicles[1].thrust.to_core()
+
+
+class MissionConfig(SystemConfig):
+    """A mission: the system (inline or from `config:`) plus what to fly and how."""
+
+    name: NonEmptyText
+    safety: SafetyConfig | None = None  # before plan: the plan is checked against the geofence
+    plan: Plan | None = None
+    mocap: MocapConfig | None = None
+    sim: SimConfig | None = None
+
+    @field_validator("plan")
+    @classmethod
+    def _plan_in_fence(cls, plan: Plan | None, info: ValidationInfo) -> Plan | None:
+        safety: SafetyConfig | None = info.data.get("safety")
+        if plan is None or safety is None or safety.geofence is None:
+            return plan
+        issues: list[tuple[Loc, str]] = []
+        for k, step in enumerate(plan.steps):
+            if step.goto is not None and not safety.geofence.contains(step.goto.position):
+                issues.append((("steps", k, "goto", "position"), "outside safety.geofence"))
+        _raise(issues)
+        return plan
+
+    @field_validator("mocap")
+    @classmethod
+    def _mocap_ids(cls, mocap: MocapConfig | None, info: ValidationInfo) -> MocapConfig | None:
+        vs: list[VehicleConfig] | None = info.data.get("vehicles")
+        if mocap is None or vs is None:
+            return mocap
+        ids = [v.id for v in vs]
+        bad: list[tuple[Loc, str]] = [
+            (("vehicle_bodies", key), f"no vehicle with id {key!r} (ids: {', '.join(ids)})")
+            for key in mocap.vehicle_bodies
+            if key not in ids
+        ]
+        _raise(bad)
+        return mocap

@@ -1,0 +1,1 @@
+"""Rendering of analysis results: rich text for people, stable JSON for scripts (docs/check-json.md)."""

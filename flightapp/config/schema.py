@@ -471,6 +471,13 @@ class MocapConfig(Strict):
     vehicle_bodies: dict[str, NonEmptyText] = Field(
         default_factory=dict, description="vehicle id -> rigid-body name (default: the id)"
     )
+    listen: NonEmptyText = Field("0.0.0.0", description="address the mocap receiver binds")
+    port: Annotated[int, Field(strict=True, ge=1, le=65535)] = Field(
+        5005, description="UDP port the mocap stream arrives on"
+    )
+    allow_from: list[NonEmptyText] | None = Field(
+        None, description="source addresses accepted (None: any); others are dropped and counted"
+    )
 
 
 class Geofence(Strict):
@@ -498,12 +505,34 @@ class SafetyConfig(Strict):
     max_speed: Positive | None = Field(None, description="[m/s]")
 
 
+class SimDisturbance(Strict):
+    """A push on a body during the plan (section VII pushes each vehicle sideways)."""
+
+    at: NonNegative = Field(description="plan time [s] (from the plan's start)")
+    body: NonEmptyText = Field(description="'bar' or a vehicle id")
+    impulse: Vec3 | None = Field(None, description="instantaneous push [N s], world ENU")
+    force: Vec3 | None = Field(None, description="constant force [N], world ENU, for `duration`")
+    duration: Positive | None = Field(None, description="[s], with `force`")
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> SimDisturbance:
+        if (self.impulse is None) == (self.force is None):
+            raise ValueError("give exactly one of `impulse` or `force`")
+        if self.force is not None and self.duration is None:
+            raise ValueError("`force` needs a `duration`")
+        return self
+
+
 class SimConfig(Strict):
     """Software-in-the-loop options (provisional: the sim issue grows this section)."""
 
     speed: Positive = Field(1.0, description="simulated seconds per wall second")
     seed: Annotated[int, Field(strict=True, ge=0)] = 0
     duration: Positive | None = Field(None, description="[s]; default: the plan's length")
+    mocap_noise_m: NonNegative = Field(0.0005, description="mocap position noise, std per axis [m]")
+    mocap_noise_rad: NonNegative = Field(0.002, description="mocap orientation noise, std [rad]")
+    mocap_latency_s: NonNegative = Field(0.002, description="capture -> send delay [s]")
+    disturbances: list[SimDisturbance] = Field(default_factory=list)
 
 
 # ----------------------------------------------------------------------------------- documents

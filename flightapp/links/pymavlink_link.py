@@ -93,8 +93,14 @@ class PymavlinkLink:
         self._t0 = clock.now()
 
     # -- lifecycle -------------------------------------------------------------------------
-    async def run(self) -> None:
+    async def open(self) -> None:
+        """Bind the UDP endpoint now (idempotent), e.g. to learn an OS-chosen port before run()."""
+        if self._ep.is_open:
+            return
         await self._ep.open()
+
+    async def run(self) -> None:
+        await self.open()
         try:
             while True:
                 self._send(

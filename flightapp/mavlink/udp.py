@@ -44,6 +44,10 @@ class UdpEndpoint:
         self._transport = transport
 
     @property
+    def is_open(self) -> bool:
+        return self._transport is not None
+
+    @property
     def local_port(self) -> int:
         if self._transport is None:
             raise RuntimeError("endpoint not open")

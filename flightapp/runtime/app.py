@@ -1,0 +1,656 @@
+"""The flight-execution application: one asyncio program, one task per concern (TaskGroup).
+
+Tasks, started and cancelled together:
+- one per vehicle link (receive, heartbeats)
+- control: waits for the newest mocap frame, estimates, runs both vehicles' laws, sends both setpoints
+  (the setpoints on the wire come from this loop only: when it stalls, they stop)
+- vision: forwards each vehicle's mocap pose to its autopilot as external vision
+- logger: drains a bounded queue of records into the MCAP file off the loop (in a worker thread)
+- operator: hold / resume / land / abort / kill
+- sequencer: connect -> preflight -> arm -> the motion profile -> land -> disarm; its end ends the app
+
+Every way out goes through `_safe_end`, which leaves no vehicle armed without supervision: either both
+are disarmed on the ground, or both are in their autopilot's own LAND mode and watched until they
+disarm.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flightapp import frames
+from flightapp.clock import Clock
+from flightapp.config.loader import Mission
+from flightapp.core.analysis import analyze
+from flightapp.core.params import BarReference
+from flightapp.flight.cycle import CycleOutput, FlightController, MotionCommand, VehicleLimits
+from flightapp.flight.estimator import MocapEstimator, StateEstimate
+from flightapp.flight.profile import AIRBORNE_WITH_BAR, MotionProfile, Phase, ProfileTiming
+from flightapp.flight.setpoints import AttitudeThrustSetpoint, force_to_setpoint
+from flightapp.flight.trajectory import PoseTarget, ReferenceTrajectory, Transition
+from flightapp.links.base import AutopilotStatus, VehicleLink
+from flightapp.log.flightlog import FlightLogWriter
+from flightapp.mavlink.modes import Flavour, ModeIntent
+from flightapp.mocap.receiver import MocapObservation, MocapReceiver
+from flightapp.runtime.events import EventKind, FlightEvent, FlightStats, FlightSummary
+from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
+
+log = logging.getLogger(__name__)
+
+MAV_LANDED_STATE_ON_GROUND = 1
+GUID_OPTIONS_THRUST_BIT = 1 << 3  # ArduCopter: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
+
+
+class FlightOver(Exception):
+    """Raised by the sequencer to end the TaskGroup once the flight reached its end state."""
+
+
+@dataclass(frozen=True, slots=True)
+class RuntimeOptions:
+    assume_yes: bool = False  # skip the operator's confirmation (SITL tests only)
+    control_rate_hz: float | None = None  # None: run at the mocap rate
+    connect_timeout_s: float = 15.0
+    mocap_timeout_s: float = 5.0
+    mocap_stale_s: float = 0.25  # any body older than this in flight: the app can no longer control
+    link_lost_s: float = 1.5
+    vision_rate_hz: float = 30.0
+    land_timeout_s: float = 30.0
+    max_duration_s: float | None = None  # hard cap on the whole flight (SITL tests)
+    confirm: Callable[[str], Awaitable[bool]] | None = None  # asks the operator; None: stdin prompt
+
+
+@dataclass(slots=True)
+class _VehicleRuntime:
+    vid: str
+    link: VehicleLink
+    flavour: Flavour
+    yaw_offset: float = 0.0
+    last_sp: AttitudeThrustSetpoint | None = None
+    attitude_mode_seen: bool = False  # the autopilot's HEARTBEAT has shown the attitude mode
+
+
+@dataclass(slots=True)
+class _State:
+    streaming: bool = False  # the control loop sends setpoints
+    flying: bool = False  # armed and under our control
+    aborted: bool = False
+    abort_reason: str | None = None
+    last_cycle: CycleOutput | None = None
+    last_est: StateEstimate | None = None
+    last_obs: MocapObservation | None = None
+    events: list[FlightEvent] = field(default_factory=list)
+
+
+def plan_trajectory(mission: Mission) -> tuple[ReferenceTrajectory, float]:
+    """The mission's plan as a reference trajectory on the plan's clock, and the plan's end time."""
+    plan = mission.plan
+    if plan is None:
+        raise ValueError(f"{mission.path}: the mission has no plan to fly")
+    steps = plan.timeline()
+    targets: list[PoseTarget] = []
+    end = 0.0
+    initial: BarReference | None = None
+    for st in steps:
+        if st.kind == "land":
+            end = st.start
+            break
+        ref = BarReference(tuple(st.target), math.radians(st.yaw_deg))  # type: ignore[arg-type]
+        if initial is None:
+            initial = ref
+        trans = Transition.MINJERK if st.transition == "minjerk" else Transition.STEP
+        targets.append(
+            PoseTarget(st.start, ref.position, ref.yaw, trans, st.transition_time, st.kind)
+        )
+        end = st.end if st.end is not None else st.start + st.transition_time
+    if initial is None:
+        raise ValueError(f"{mission.path}: the plan has no pose")
+    return ReferenceTrajectory(initial, targets), end
+
+
+class FlightRuntime:
+    def __init__(
+        self,
+        mission: Mission,
+        clock: Clock,
+        links: tuple[VehicleLink, VehicleLink],
+        receiver: MocapReceiver,
+        flight_log: FlightLogWriter | None,
+        options: RuntimeOptions,
+        inbox: CommandInbox | None = None,
+        timing: ProfileTiming | None = None,
+    ) -> None:
+        self.mission = mission
+        self.clock = clock
+        self.receiver = receiver
+        self.log = flight_log
+        self.opt = options
+        self.inbox = inbox or CommandInbox()
+        ids = mission.vehicle_ids
+        vcfg = mission.config.vehicles
+        self.vehicles = tuple(
+            _VehicleRuntime(ids[i], links[i], Flavour(vcfg[i].link.flavour)) for i in (0, 1)
+        )
+        self.params = mission.system_params()
+        self.ctrl_cfg = mission.controller_config()
+        safety = mission.config.safety
+        max_tilt = math.radians(safety.max_tilt_deg if safety is not None else 35.0)
+        tms = mission.thrust_models()
+        self.limits = (VehicleLimits(tms[0], max_tilt), VehicleLimits(tms[1], max_tilt))
+        rate = mission.config.mocap.rate_hz if mission.config.mocap is not None else 100.0
+        self.mocap_rate = rate
+        self.estimator = MocapEstimator(rate_hz=rate)
+        self.controller = FlightController(self.ctrl_cfg, self.limits)
+        traj, end = plan_trajectory(mission)
+        self.profile = MotionProfile(self.params, traj, end, timing or ProfileTiming())
+        self.state = _State()
+        self.stats = FlightStats()
+        self._t0 = clock.now()
+        self._log_q: asyncio.Queue[tuple[str, float, Any]] = asyncio.Queue(maxsize=20000)
+        self.log_dropped = 0
+        self._phase_seen: Phase | None = None
+
+    # -- events and records ---------------------------------------------------------------
+    def t_rel(self) -> float:
+        return self.clock.now() - self._t0
+
+    def event(self, kind: EventKind, text: str) -> None:
+        ev = FlightEvent(self.t_rel(), kind, text)
+        self.state.events.append(ev)
+        (log.warning if kind is EventKind.FAULT else log.info)(
+            "[%7.2f] %s: %s", ev.t, kind.value, text
+        )
+        self.record("/event", ev.as_json())
+
+    def record(self, topic: str, payload: Any) -> None:
+        if self.log is None:
+            return
+        try:
+            self._log_q.put_nowait((topic, self.t_rel(), payload))
+        except asyncio.QueueFull:
+            self.log_dropped += 1
+
+    # -- the program --------------------------------------------------------------------------
+    async def run(self) -> FlightSummary:
+        try:
+            async with asyncio.TaskGroup() as tg:
+                for v in self.vehicles:
+                    tg.create_task(v.link.run(), name=f"link-{v.vid}")
+                tg.create_task(self._control_task(), name="control")
+                tg.create_task(self._vision_task(), name="vision")
+                tg.create_task(self._logger_task(), name="logger")
+                tg.create_task(self._operator_task(), name="operator")
+                tg.create_task(self._sequencer_task(), name="sequencer")
+        except* FlightOver:
+            pass
+        finally:
+            await self._drain_log()
+        return self._summary()
+
+    async def _sequencer_task(self) -> None:
+        try:
+            await self._fly()
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # any failure path ends in the safe end, logged
+            log.exception("sequencer failed")
+            self._abort(f"internal error: {exc!r}")
+            await self._safe_end()
+        raise FlightOver
+
+    async def _fly(self) -> None:
+        self.event(EventKind.PHASE, "connect")
+        try:
+            await asyncio.gather(
+                *(v.link.wait_connected(self.opt.connect_timeout_s) for v in self.vehicles)
+            )
+        except Exception as exc:
+            self._abort(str(exc))
+            return  # nothing armed
+        self.event(EventKind.LINK, "both autopilots answered")
+        failures = await self._preflight()
+        if failures:
+            self._abort("preflight failed: " + "; ".join(failures))
+            return
+        if not await self._confirm():
+            self._abort("operator did not confirm")
+            return
+        # stream idle setpoints before asking for the attitude mode (PX4 wants >2 Hz beforehand)
+        self.state.streaming = True
+        await self.clock.sleep(1.0)
+        for v in self.vehicles:
+            res = await v.link.set_mode(ModeIntent.ATTITUDE)
+            if not res:
+                self._abort(f"{v.vid}: autopilot refused the attitude mode ({res.text})")
+                await self._safe_end()
+                return
+        if not await self._confirmed(lambda st: st.in_attitude_mode, "attitude mode"):
+            await self._safe_end()
+            return
+        for v in self.vehicles:
+            v.attitude_mode_seen = True
+        self.event(EventKind.LINK, "both autopilots in attitude mode")
+        results = await asyncio.gather(*(v.link.arm() for v in self.vehicles))
+        for v, res in zip(self.vehicles, results, strict=True):
+            if not res:
+                texts = "; ".join(v.link.status().statustexts[-2:])
+                self._abort(f"{v.vid}: arming refused ({res.text}{': ' + texts if texts else ''})")
+                await self._safe_end()
+                return
+        if not await self._confirmed(lambda st: st.armed, "armed state"):
+            await self._safe_end()
+            return
+        self.state.flying = True
+        self.event(EventKind.SAFE, "both vehicles armed")
+        est = self.state.last_est
+        assert est is not None  # preflight saw every body
+        self.profile.begin_takeoff(self.clock.now(), est)
+        # the control loop flies the profile; the sequencer watches for its end or an abort
+        deadline = None if self.opt.max_duration_s is None else self._t0 + self.opt.max_duration_s
+        while not self.state.aborted and self.profile.phase is not Phase.LANDED:
+            if deadline is not None and self.clock.now() > deadline:
+                self._abort(f"flight exceeded {self.opt.max_duration_s:g} s")
+                break
+            self._watch()
+            await self.clock.sleep(0.05)
+        await self._safe_end()
+
+    async def _confirmed(self, pred: Callable[[AutopilotStatus], bool], what: str, within: float = 3.0) -> bool:
+        """An ACK is not the state: wait for the HEARTBEAT that shows it on both vehicles."""
+        t_end = self.clock.now() + within
+        while not all(pred(v.link.status()) for v in self.vehicles):
+            if self.clock.now() > t_end:
+                late = [v.vid for v in self.vehicles if not pred(v.link.status())]
+                self._abort(f"{', '.join(late)}: {what} acknowledged but not reported within {within:g} s")
+                return False
+            await self.clock.sleep(0.02)
+        return True
+
+    # -- preflight ---------------------------------------------------------------------------
+    async def _preflight(self) -> list[str]:
+        self.event(EventKind.PHASE, "preflight")
+        fails: list[str] = []
+        t_end = self.clock.now() + self.opt.mocap_timeout_s
+        while self.clock.now() < t_end:
+            est = self.state.last_est
+            if est is not None and est.valid:
+                break
+            await self.clock.sleep(0.05)
+        est = self.state.last_est
+        if est is None or not est.valid:
+            names = [self.receiver.bodies.bar, *self.receiver.bodies.vehicles]
+            missing = [n for n, b in zip(names, self._bodies(est), strict=True) if not b]
+            fails.append(
+                f"mocap: no fresh pose of {', '.join(missing) or 'any body'} within {self.opt.mocap_timeout_s:g} s"
+            )
+            return fails
+        for i, v in enumerate(self.vehicles):
+            st = v.link.status()
+            if st.armed:
+                fails.append(f"{v.vid}: already armed")
+            if st.landed_state not in (0, MAV_LANDED_STATE_ON_GROUND):
+                fails.append(f"{v.vid}: not landed (landed_state {st.landed_state})")
+            if st.attitude_ned is not None:
+                yaw_ap_enu = frames.yaw_ned_to_enu(st.attitude_ned[2])
+                v.yaw_offset = frames.wrap_pi(yaw_ap_enu - est.vehicle_yaw(i))
+                self.event(
+                    EventKind.CHECK,
+                    f"{v.vid}: heading offset autopilot - mocap {math.degrees(v.yaw_offset):+.1f} deg",
+                )
+            if v.flavour is Flavour.ARDUPILOT:
+                opts = await v.link.read_param("GUID_OPTIONS")
+                if opts is None:
+                    fails.append(f"{v.vid}: GUID_OPTIONS could not be read")
+                elif not int(opts) & GUID_OPTIONS_THRUST_BIT:
+                    fails.append(
+                        f"{v.vid}: GUID_OPTIONS={int(opts)} reads thrust as a climb rate; set bit 3 (thrust as thrust)"
+                    )
+        rep = analyze(
+            self.params, self.ctrl_cfg.gains, self.ctrl_cfg.m_hat, self.mission.base_gains()
+        )
+        if not rep.stable:
+            fails.append(f"stability certificate: not stable (slowest Re = {rep.margin:+.3f} 1/s)")
+        else:
+            self.event(
+                EventKind.CHECK, f"stability certificate holds (slowest Re = {rep.margin:+.3f} 1/s)"
+            )
+        for i, v in enumerate(self.vehicles):
+            share = float(
+                self.ctrl_cfg.params.vehicles[i].mass * self.params.g + self._static_tension(i)
+            )
+            frac = share / self.limits[i].thrust_model.max_thrust
+            if frac > 0.85:
+                fails.append(f"{v.vid}: hover needs {100 * frac:.0f}% of max thrust (limit 85%)")
+        self.controller.yaw_offsets = (self.vehicles[0].yaw_offset, self.vehicles[1].yaw_offset)
+        for f in fails:
+            self.event(EventKind.CHECK, f"FAILED {f}")
+        return fails
+
+    def _static_tension(self, i: int) -> float:
+        d1, d2 = self.params.d1, self.params.d2
+        dj = d2 if i == 0 else d1
+        di = d1 if i == 0 else d2
+        return self.params.m * self.params.g * dj / (dj - di)
+
+    @staticmethod
+    def _bodies(est: StateEstimate | None) -> list[bool]:
+        if est is None:
+            return [False, False, False]
+        return [est.bar.seen, est.vehicles[0].seen, est.vehicles[1].seen]
+
+    async def _confirm(self) -> bool:
+        if self.opt.assume_yes:
+            self.event(EventKind.COMMAND, "take-off confirmed (--yes)")
+            return True
+        ask = self.opt.confirm
+        prompt = f"Mission {self.mission.name!r}: preflight passed. Type 'fly' to arm both vehicles and take off: "
+        if ask is None:
+            answer = await asyncio.to_thread(input, prompt)
+            ok = answer.strip().lower() == "fly"
+        else:
+            ok = await ask(prompt)
+        self.event(
+            EventKind.COMMAND, "take-off confirmed by the operator" if ok else "take-off declined"
+        )
+        return ok
+
+    # -- in flight ---------------------------------------------------------------------------
+    def _watch(self) -> None:
+        """Conditions under which the app can no longer fly the pair: hand over to the autopilots."""
+        now = self.clock.now()
+        est = self.state.last_est
+        if est is not None:
+            ages = [est.bar.age, est.vehicles[0].age, est.vehicles[1].age]
+            age = max(ages) + max(0.0, now - est.t)
+            if age > self.opt.mocap_stale_s:
+                self._abort(f"mocap lost ({age:.2f} s without a complete frame)")
+                return
+        for v in self.vehicles:
+            st = v.link.status()
+            if st.heartbeat_age(now) > self.opt.link_lost_s:
+                self._abort(f"{v.vid}: link lost ({st.heartbeat_age(now):.1f} s without HEARTBEAT)")
+                return
+            if self.state.flying and v.attitude_mode_seen and not st.in_attitude_mode and st.connected:
+                self._abort(f"{v.vid}: autopilot left the attitude mode (now {st.mode_name})")
+                return
+            if self.state.flying and not st.armed and st.connected:
+                self._abort(f"{v.vid}: autopilot disarmed in flight")
+                return
+
+    def _abort(self, reason: str) -> None:
+        if self.state.aborted:
+            return
+        self.state.aborted = True
+        self.state.abort_reason = reason
+        self.event(EventKind.FAULT, f"abort: {reason}")
+
+    async def _safe_end(self) -> None:
+        """The single way out: both disarmed on the ground, or both landing under their autopilots."""
+        armed = [v.link.status().armed for v in self.vehicles]
+        if self.state.aborted and (self.state.flying or any(armed)):
+            # the app can no longer be trusted to control: the autopilots' own landing, both at once
+            self.state.streaming = False
+            await asyncio.gather(*(v.link.set_mode(ModeIntent.LAND) for v in self.vehicles))
+            self.event(EventKind.SAFE, "both autopilots commanded to LAND")
+        elif self.state.flying:
+            self.event(EventKind.PHASE, "landed: handing over to the autopilots' landing")
+            await asyncio.gather(*(v.link.set_mode(ModeIntent.LAND) for v in self.vehicles))
+            self.state.streaming = False
+        else:
+            self.state.streaming = False
+        t_end = self.clock.now() + self.opt.land_timeout_s
+        while any(v.link.status().armed for v in self.vehicles) and self.clock.now() < t_end:
+            await self.clock.sleep(0.1)
+        still = [v.vid for v in self.vehicles if v.link.status().armed]
+        if still:
+            on_ground = [
+                v.vid
+                for v in self.vehicles
+                if v.link.status().armed
+                and v.link.status().landed_state == MAV_LANDED_STATE_ON_GROUND
+            ]
+            for v in self.vehicles:
+                if v.vid in on_ground:
+                    await v.link.disarm()
+            still = [v.vid for v in self.vehicles if v.link.status().armed]
+        if still:
+            self._abort(f"still armed after {self.opt.land_timeout_s:g} s: {', '.join(still)}")
+            self.event(
+                EventKind.FAULT,
+                f"{', '.join(still)} still armed, left in the autopilot's LAND mode",
+            )
+        else:
+            self.event(EventKind.SAFE, "both vehicles disarmed")
+        self.state.flying = False
+
+    # -- tasks -------------------------------------------------------------------------------
+    async def _control_task(self) -> None:
+        period = 0.0 if self.opt.control_rate_hz is None else 1.0 / self.opt.control_rate_hz
+        t_last = -math.inf
+        while True:
+            obs = await self.receiver.slot.take_newer()
+            t = obs.t_arrival
+            self.estimator.update(t, obs.bar, obs.vehicles[0], obs.vehicles[1])
+            self.state.last_obs = obs
+            if t - t_last < 0.9 * period:
+                continue
+            t_last = t
+            est = self.estimator.estimate(t)
+            self.state.last_est = est
+            self._cycle(t, est, obs)
+
+    def _cycle(self, t: float, est: StateEstimate, obs: MocapObservation) -> None:
+        """One control cycle. Synchronous on purpose: nothing here awaits, so nothing interleaves."""
+        self.stats.cycles += 1
+        if not est.valid or not self.state.streaming:
+            return
+        phase = self.profile.phase
+        if phase is not self._phase_seen:
+            self._phase_seen = phase
+            if self.profile.transitions:
+                self.event(EventKind.PHASE, f"{phase.value}: {self.profile.transitions[-1][2]}")
+        if self.state.flying and not self.state.aborted:
+            cmd = self.profile.command(t, est)
+            out = self.controller.step(t, est, cmd)
+            sps = out.setpoints
+            self.state.last_cycle = out
+            if phase in AIRBORNE_WITH_BAR:
+                for i in (0, 1):
+                    self.stats.tensions[i].add(float(out.tensions[i]))
+            if phase is Phase.PLAN:
+                self.stats.add_error(
+                    float(np.linalg.norm(out.position_error)), math.degrees(out.yaw_error)
+                )
+        elif self.state.aborted:
+            return  # the autopilots fly now; sending would fight them
+        else:
+            sps = self._idle_setpoints(est)
+            cmd = None
+            out = None
+        for v, sp in zip(self.vehicles, sps, strict=True):
+            v.link.send_attitude_target(sp)
+            v.last_sp = sp
+        latency = self.clock.now() - obs.t_arrival
+        self.record(
+            "/control", _control_record(t, self.profile.phase, obs, est, cmd, out, sps, latency)
+        )
+
+    def _idle_setpoints(
+        self, est: StateEstimate
+    ) -> tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint]:
+        """Level attitude, zero thrust, current heading: what is streamed on the ground."""
+        out = []
+        for i in (0, 1):
+            out.append(
+                force_to_setpoint(
+                    np.array([0.0, 0.0, 1e-3]),
+                    None,
+                    est.vehicle_yaw(i),
+                    self.limits[i].thrust_model,
+                    self.limits[i].max_tilt,
+                    self.vehicles[i].yaw_offset,
+                )
+            )
+        return out[0], out[1]
+
+    async def _vision_task(self) -> None:
+        period = 1.0 / self.opt.vision_rate_hz
+        last_seq = 0
+        while True:
+            await self.clock.sleep(period)
+            obs = self.state.last_obs
+            if obs is None or obs.seq == last_seq:
+                continue  # never re-send an old pose: a stale estimate is worse than none
+            last_seq = obs.seq
+            for v, pose in zip(self.vehicles, obs.vehicles, strict=True):
+                if pose is None:
+                    continue
+                R = frames.rot_enu_flu_to_ned_frd(frames.quat_to_rot(pose.q_wxyz))
+                v.link.send_vision(frames.enu_to_ned(pose.position), frames.euler_zyx_from_rot(R))
+
+    async def _logger_task(self) -> None:
+        if self.log is None:
+            await asyncio.Event().wait()
+        while True:
+            batch = [await self._log_q.get()]
+            while not self._log_q.empty() and len(batch) < 500:
+                batch.append(self._log_q.get_nowait())
+            await asyncio.to_thread(self._write_batch, batch)
+
+    def _write_batch(self, batch: list[tuple[str, float, Any]]) -> None:
+        assert self.log is not None
+        for topic, t, payload in batch:
+            self.log.write(topic, t, payload)
+
+    async def _drain_log(self) -> None:
+        if self.log is None:
+            return
+        batch = []
+        while not self._log_q.empty():
+            batch.append(self._log_q.get_nowait())
+        self.record("/summary", self._summary().as_json())
+        while not self._log_q.empty():
+            batch.append(self._log_q.get_nowait())
+        await asyncio.to_thread(self._write_batch, batch)
+
+    async def _operator_task(self) -> None:
+        while True:
+            cmd: OperatorCommand = await self.inbox.get()
+            now = self.clock.now()
+            self.event(EventKind.COMMAND, f"{cmd.command.value} (from {cmd.source})")
+            if cmd.command is Command.HOLD:
+                self.profile.hold(now)
+            elif cmd.command is Command.RESUME:
+                self.profile.resume(now)
+            elif cmd.command is Command.LAND:
+                self.profile.request_land(now, f"operator: land (from {cmd.source})")
+            elif cmd.command is Command.ABORT:
+                self._abort(f"operator abort (from {cmd.source})")
+            elif cmd.command is Command.KILL:
+                self._abort(f"operator KILL (from {cmd.source})")
+                self.state.streaming = False
+                await asyncio.gather(*(v.link.disarm(force=True) for v in self.vehicles))
+                self.event(EventKind.SAFE, "KILL: both vehicles force-disarmed")
+
+    # -- summary -----------------------------------------------------------------------------
+    def _summary(self) -> FlightSummary:
+        ids = [v.vid for v in self.vehicles]
+        tmin = {
+            ids[i]: (r.lo if math.isfinite(r.lo) else None)
+            for i, r in enumerate(self.stats.tensions)
+        }
+        tmax = {
+            ids[i]: (r.hi if math.isfinite(r.hi) else None)
+            for i, r in enumerate(self.stats.tensions)
+        }
+        completed = (not self.state.aborted) and self.profile.phase is Phase.LANDED
+        return FlightSummary(
+            completed=completed,
+            aborted=self.state.aborted,
+            abort_reason=self.state.abort_reason,
+            duration_s=self.t_rel(),
+            bar_pos_err_rms_m=self.stats.rms,
+            bar_pos_err_final_m=self.stats.final_pos_err,
+            bar_yaw_err_final_deg=self.stats.final_yaw_err_deg,
+            tension_min_N=tmin,
+            tension_max_N=tmax,
+            events=tuple(self.state.events),
+            log=str(self.log.path) if self.log is not None else None,
+        )
+
+
+def _control_record(
+    t: float,
+    phase: Phase,
+    obs: MocapObservation,
+    est: StateEstimate,
+    cmd: MotionCommand | None,
+    out: CycleOutput | None,
+    sps: tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint],
+    latency: float,
+) -> dict[str, Any]:
+    rec: dict[str, Any] = {
+        "t": t,
+        "phase": phase.value,
+        "frame": obs.frame_number,
+        "latency_s": latency,
+        "bar": {
+            "p": est.bar.position,
+            "v": est.bar.velocity,
+            "n": est.n,
+            "w": est.omega,
+            "age": est.bar.age,
+        },
+        "vehicles": [
+            {
+                "p": est.vehicles[i].position,
+                "v": est.vehicles[i].velocity,
+                "r": est.vehicles[i].rotation[:, 2],
+            }
+            for i in (0, 1)
+        ],
+        "setpoints": [
+            {
+                "q": sp.q_ned_frd,
+                "thrust": sp.thrust,
+                "thrust_n": sp.thrust_n,
+                "tilt": sp.tilt,
+                "tilt_limited": sp.tilt_limited,
+                "thrust_saturated": sp.thrust_saturated,
+            }
+            for sp in sps
+        ],
+    }
+    if cmd is not None:
+        rec["ref"] = {
+            "p": cmd.reference.position,
+            "yaw": cmd.reference.yaw,
+            "load": cmd.load_fraction,
+        }
+    if out is not None:
+        rec["u"] = out.u_world
+        rec["xi"] = out.xi
+        rec["tensions"] = out.tensions
+        rec["cables"] = out.cable_length_measured
+        rec["err"] = {"p": out.position_error, "yaw": out.yaw_error}
+        rec["saturation"] = [
+            {"x": s.x, "y": s.y, "z": s.z, "i": s.integral} for s in out.saturation
+        ]
+    return rec
+
+
+def unix_time() -> float:
+    return time.time()
+
+
+def default_log_path(mission: Mission, root: Path) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return root / f"{stamp}-{mission.name}.mcap"

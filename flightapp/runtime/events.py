@@ -1,0 +1,92 @@
+"""Flight events and the summary the runtime writes at the end (the `--summary` JSON)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+
+class EventKind(Enum):
+    PHASE = "phase"
+    COMMAND = "command"  # operator command received
+    LINK = "link"  # autopilot answers, refusals, mode changes
+    CHECK = "check"  # preflight check results
+    FAULT = "fault"  # something went wrong: detection
+    SAFE = "safe"  # a safe state was reached
+    INFO = "info"
+
+
+@dataclass(frozen=True, slots=True)
+class FlightEvent:
+    t: float  # seconds since the flight started (injected clock)
+    kind: EventKind
+    text: str
+
+    def as_json(self) -> dict[str, object]:
+        return {"t": round(self.t, 4), "kind": self.kind.value, "text": self.text}
+
+
+@dataclass(slots=True)
+class TensionRange:
+    lo: float = math.inf
+    hi: float = -math.inf
+
+    def add(self, value: float) -> None:
+        self.lo = min(self.lo, value)
+        self.hi = max(self.hi, value)
+
+
+@dataclass(slots=True)
+class FlightStats:
+    """Accumulated over the flight for the summary."""
+
+    sq_err_sum: float = 0.0
+    n_err: int = 0
+    final_pos_err: float | None = None
+    final_yaw_err_deg: float | None = None
+    tensions: tuple[TensionRange, TensionRange] = field(
+        default_factory=lambda: (TensionRange(), TensionRange())
+    )
+    cycles: int = 0
+    deadline_misses: int = 0
+
+    def add_error(self, pos_err: float, yaw_err_deg: float) -> None:
+        self.sq_err_sum += pos_err * pos_err
+        self.n_err += 1
+        self.final_pos_err = pos_err
+        self.final_yaw_err_deg = yaw_err_deg
+
+    @property
+    def rms(self) -> float | None:
+        return math.sqrt(self.sq_err_sum / self.n_err) if self.n_err else None
+
+
+@dataclass(frozen=True, slots=True)
+class FlightSummary:
+    completed: bool
+    aborted: bool
+    abort_reason: str | None
+    duration_s: float
+    bar_pos_err_rms_m: float | None
+    bar_pos_err_final_m: float | None
+    bar_yaw_err_final_deg: float | None
+    tension_min_N: dict[str, float | None]
+    tension_max_N: dict[str, float | None]
+    events: tuple[FlightEvent, ...]
+    log: str | None
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "completed": self.completed,
+            "aborted": self.aborted,
+            "abort_reason": self.abort_reason,
+            "duration_s": round(self.duration_s, 3),
+            "bar_pos_err_rms_m": self.bar_pos_err_rms_m,
+            "bar_pos_err_final_m": self.bar_pos_err_final_m,
+            "bar_yaw_err_final_deg": self.bar_yaw_err_final_deg,
+            "tension_min_N": self.tension_min_N,
+            "tension_max_N": self.tension_max_N,
+            "events": [e.as_json() for e in self.events],
+            "log": self.log,
+        }

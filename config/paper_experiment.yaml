@@ -33,7 +33,7 @@ vehicles:
     # ASSUMPTION to calibrate: ~2x the loaded hover thrust ((3.53 + 0.74) kg g = 41.9 N);
     # curve 0.65 = ArduPilot's MOT_THST_EXPO default.
     thrust: {max_thrust_n: 84.0, curve: 0.65}
-    link: {backend: pymavlink, flavour: ardupilot, url: "udpin:0.0.0.0:14551", system_id: 2, component_id: 1}
+    link: {backend: pymavlink, flavour: ardupilot, url: "udpin://0.0.0.0:14541", system_id: 2, component_id: 1}
 
 # Base gains (section VI); the per-vehicle gains follow from eqs. 30, 33, 35 (flightapp.core.gains).
 # SI: k_r, kd_* in 1/s, kp_* in 1/s^2, ki_z in 1/s^3. Chosen with `flightapp check` by a small grid

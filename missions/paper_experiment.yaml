@@ -28,3 +28,7 @@ safety:
 sim:
   speed: 1.0
   seed: 0
+  # Section VII: push the Tarot sideways at ~100 s, the ASTEC at ~110 s (plan time); the bar returns.
+  disturbances:
+    - {at: 100.0, body: tarot, impulse: [0.0, 2.0, 0.0]}
+    - {at: 110.0, body: astec, impulse: [0.0, -1.5, 0.0]}

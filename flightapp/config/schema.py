@@ -89,7 +89,6 @@ class ThrustModelConfig(Strict):
 
 
 _MAVSDK_URL = re.compile(r"^(udp|udpin|udpout|tcp|tcpin|tcpout|serial)://\S*$")
-_PYMAVLINK_URL = re.compile(r"^((udp|udpin|udpout|udpbcast|tcp|tcpin):\S+|/\S+|COM\d+)$")
 
 
 class AutopilotLink(Strict):
@@ -98,8 +97,8 @@ class AutopilotLink(Strict):
     backend: Literal["mavsdk", "pymavlink"]
     flavour: Literal["px4", "ardupilot"]
     url: NonEmptyText = Field(
-        description="mavsdk: udpin://0.0.0.0:14540, tcpout://host:5760, serial:///dev/ttyUSB0:57600; "
-        "pymavlink: udpin:0.0.0.0:14550, tcp:host:5760, /dev/ttyUSB0"
+        description="udpin://HOST:PORT (listen; PX4 SITL sends to 14540+i) or udpout://HOST:PORT; "
+        "mavsdk also takes tcpout://host:5760 and serial:///dev/ttyUSB0:57600"
     )
     system_id: Annotated[int, Field(strict=True, ge=1, le=255)] = 1
     component_id: Annotated[int, Field(strict=True, ge=0, le=255)] = 1
@@ -109,9 +108,14 @@ class AutopilotLink(Strict):
         if self.backend == "mavsdk" and not _MAVSDK_URL.match(self.url):
             _raise([(("url",), f"{self.url!r} is not a MAVSDK connection url "
                      "(e.g. udpin://0.0.0.0:14540, tcpout://127.0.0.1:5760, serial:///dev/ttyACM0:57600)")])
-        if self.backend == "pymavlink" and not _PYMAVLINK_URL.match(self.url):
-            _raise([(("url",), f"{self.url!r} is not a pymavlink connection string "
-                     "(e.g. udpin:0.0.0.0:14550, tcp:127.0.0.1:5760, /dev/ttyUSB0)")])
+        if self.backend == "pymavlink":
+            from flightapp.mavlink.url import parse_udp_url
+
+            try:
+                parse_udp_url(self.url)
+            except ValueError as exc:
+                _raise([(("url",), f"{exc} (the pymavlink backend speaks UDP: udpin://0.0.0.0:14550 or "
+                         "udpout://192.168.1.10:14555)")])
         return self
 
 

@@ -22,7 +22,12 @@ class UdpUrl:
 
 
 def parse_udp_url(url: str) -> UdpUrl:
-    """Parse a MAVSDK-style UDP URL; ValueError with the reason otherwise."""
+    """Parse a UDP URL (MAVSDK's ``udpin://HOST:PORT`` or pymavlink's ``udpin:HOST:PORT``);
+    ValueError with the reason otherwise."""
+    for scheme in ("udpin", "udpout", "udp"):
+        if url.lower().startswith(scheme + ":") and not url[len(scheme) + 1 :].startswith("//"):
+            url = f"{scheme}://{url[len(scheme) + 1 :]}"  # pymavlink spelling
+            break
     parts = urlsplit(url)
     scheme = parts.scheme.lower()
     if scheme not in ("udpin", "udpout", "udp"):

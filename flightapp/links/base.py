@@ -118,3 +118,14 @@ class VehicleLink(Protocol):
     ) -> None: ...
 
     async def close(self) -> None: ...
+
+
+def vision_covariance(position_std_m: float = 1e-3, attitude_std_rad: float = 1e-2) -> list[float]:
+    """VISION_POSITION_ESTIMATE.covariance: the row-major upper triangle of the 6x6 pose covariance
+    (x, y, z, roll, pitch, yaw), diagonal only. A real value rather than the NaN 'unknown' marker,
+    which JSON (MAVSDK's MavlinkDirect) cannot carry; PX4's EKF2 takes max(this, EKF2_EVP_NOISE^2)."""
+    cov = [0.0] * 21
+    pv, av = position_std_m**2, attitude_std_rad**2
+    for k, idx in enumerate((0, 6, 11, 15, 18, 20)):
+        cov[idx] = pv if k < 3 else av
+    return cov

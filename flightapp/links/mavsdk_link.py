@@ -18,7 +18,6 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -35,6 +34,7 @@ from flightapp.links.base import (
     LinkCounters,
     LinkError,
     LinkSettings,
+    vision_covariance,
 )
 from flightapp.links.pymavlink_link import (
     ATTITUDE_TARGET_IGNORE_BODY_RATES,
@@ -46,6 +46,8 @@ from flightapp.log.flightlog import TlogWriter
 from flightapp.mavlink.modes import ModeIntent, decode_param_value, set_mode_params
 
 log = logging.getLogger(__name__)
+
+VISION_COVARIANCE = vision_covariance()
 
 
 class MavsdkLink:
@@ -314,7 +316,7 @@ class MavsdkLink:
                 "roll": rpy_ned[0],
                 "pitch": rpy_ned[1],
                 "yaw": rpy_ned[2],
-                "covariance": [math.nan] + [0.0] * 20,
+                "covariance": VISION_COVARIANCE,
                 "reset_counter": 0,
             },
         )

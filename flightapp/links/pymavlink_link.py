@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -29,6 +28,7 @@ from flightapp.links.base import (
     LinkCounters,
     LinkError,
     LinkSettings,
+    vision_covariance,
 )
 from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
@@ -43,8 +43,8 @@ from flightapp.mavlink.url import parse_udp_url
 log = logging.getLogger(__name__)
 
 ATTITUDE_TARGET_IGNORE_BODY_RATES = 0b0000_0111
+VISION_COVARIANCE = vision_covariance()
 FORCE_ARM_MAGIC = 21196.0  # param2 of MAV_CMD_COMPONENT_ARM_DISARM that skips the pre-arm checks
-NAN_COVARIANCE = [math.nan] + [0.0] * 20  # first element NaN: covariance unknown
 
 # Telemetry flightapp asks for on connect: message id -> rate [Hz]
 TELEMETRY_RATES_HZ = {
@@ -312,7 +312,7 @@ class PymavlinkLink:
                 rpy_ned[0],
                 rpy_ned[1],
                 rpy_ned[2],
-                NAN_COVARIANCE,
+                VISION_COVARIANCE,
                 0,
             )
         )

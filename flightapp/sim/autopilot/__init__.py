@@ -1,0 +1,35 @@
+"""Mock autopilots for the SITL world: MAVLink 2 over UDP, PX4 or ArduCopter flavour."""
+
+from flightapp.sim.autopilot.base import (
+    AutopilotConfig,
+    BatteryConfig,
+    Counters,
+    MockAutopilot,
+)
+from flightapp.sim.autopilot.faults import (
+    DropLink,
+    Fault,
+    PilotTakeover,
+    Reboot,
+    RefuseArming,
+    RejectOffboard,
+    fault_from_dict,
+)
+from flightapp.sim.autopilot.transport import LinkConfig, ardupilot_sitl_links, px4_sitl_links
+
+__all__ = [
+    "AutopilotConfig",
+    "BatteryConfig",
+    "Counters",
+    "DropLink",
+    "Fault",
+    "LinkConfig",
+    "MockAutopilot",
+    "PilotTakeover",
+    "Reboot",
+    "RefuseArming",
+    "RejectOffboard",
+    "ardupilot_sitl_links",
+    "fault_from_dict",
+    "px4_sitl_links",
+]

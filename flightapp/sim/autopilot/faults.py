@@ -1,0 +1,68 @@
+"""Fault hooks of the mock autopilots: typed, injected with `MockAutopilot.inject(fault)`,
+and buildable from plain dicts (YAML scenarios) with `fault_from_dict`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+Direction = Literal["in", "out", "both"]
+
+
+@dataclass(frozen=True, slots=True)
+class DropLink:
+    """Drop MAVLink traffic: "in" (to the autopilot), "out" (from it) or both ways."""
+
+    direction: Direction = "both"
+    link: str | None = None  # one link by name, None: all links
+    duration_s: float | None = None  # None: until clear_faults()
+
+
+@dataclass(frozen=True, slots=True)
+class RefuseArming:
+    """Pre-arm check failure: arming is refused with this STATUSTEXT."""
+
+    reason: str = "Preflight Fail: simulated fault"
+    bypass_with_force: bool = False  # force-arm (21196) overrides it, like a real pre-arm check
+
+
+@dataclass(frozen=True, slots=True)
+class RejectOffboard:
+    """Refuse OFFBOARD / GUIDED_NOGPS mode changes (as when the mode is not available)."""
+
+    enabled: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class PilotTakeover:
+    """The pilot flips the mode switch: PX4 -> POSCTL, ArduCopter -> LOITER."""
+
+
+@dataclass(frozen=True, slots=True)
+class Reboot:
+    """Link silent for duration_s, then state reset (disarmed, boot mode). Params persist."""
+
+    duration_s: float | None = None  # None: AutopilotConfig.reboot_duration_s
+
+
+Fault = DropLink | RefuseArming | RejectOffboard | PilotTakeover | Reboot
+
+_KINDS: dict[str, type[Any]] = {
+    "drop_link": DropLink,
+    "refuse_arming": RefuseArming,
+    "reject_offboard": RejectOffboard,
+    "pilot_takeover": PilotTakeover,
+    "reboot": Reboot,
+}
+
+
+def fault_from_dict(d: dict[str, Any]) -> Fault:
+    """{"type": "drop_link", "direction": "in", "duration_s": 2} -> DropLink("in", None, 2.0)."""
+    args = dict(d)
+    kind = args.pop("type", None)
+    if kind not in _KINDS:
+        raise ValueError(f"unknown fault type {kind!r}; one of {sorted(_KINDS)}")
+    if kind == "drop_link" and args.get("direction", "both") not in ("in", "out", "both"):
+        raise ValueError(f"drop_link direction must be in/out/both, got {args['direction']!r}")
+    fault: Fault = _KINDS[kind](**args)
+    return fault

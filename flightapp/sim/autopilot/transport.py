@@ -1,0 +1,118 @@
+"""UDP transport of a mock autopilot: one asyncio datagram endpoint per link.
+
+Like PX4's MAVLink UDP instances, each link binds a local port and sends to a configured remote
+(host, port); once a datagram arrives, replies go to the sender's address (the remote "follows"
+the peer, as PX4 does for a partner it has heard from). Received datagrams go into one bounded
+queue shared by all links (a full queue drops the datagram, counted).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from dataclasses import dataclass
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class LinkConfig:
+    name: str  # e.g. "api" (offboard/companion) or "gcs"
+    local_port: int  # 0: OS-chosen
+    remote_host: str = "127.0.0.1"
+    remote_port: int = 14550
+    bind_host: str = "127.0.0.1"
+    follow_sender: bool = True  # reply to the address we last heard valid MAVLink from
+    telemetry: bool = True  # stream telemetry on this link (False: only replies, e.g. vision in)
+
+
+@dataclass(frozen=True, slots=True)
+class Datagram:
+    link: str
+    data: bytes
+    addr: tuple[str, int]
+
+
+class _Protocol(asyncio.DatagramProtocol):
+    def __init__(self, link: UdpLink) -> None:
+        self._link = link
+
+    def datagram_received(self, data: bytes, addr: tuple[str | int, ...]) -> None:
+        self._link.on_datagram(data, (str(addr[0]), int(addr[1])))
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable etc.: the peer is not listening (yet); not fatal for UDP
+        self._link.send_errors += 1
+        log.debug("link %s: socket error %s", self._link.config.name, exc)
+
+
+class UdpLink:
+    def __init__(self, config: LinkConfig, rx_queue: asyncio.Queue[Datagram]) -> None:
+        self.config = config
+        self._rx = rx_queue
+        self._transport: asyncio.DatagramTransport | None = None
+        self.remote: tuple[str, int] = (config.remote_host, config.remote_port)
+        self.heard_from: tuple[str, int] | None = None
+        self.rx_dropped_queue_full = 0
+        self.send_errors = 0
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        transport, _ = await loop.create_datagram_endpoint(
+            lambda: _Protocol(self), local_addr=(self.config.bind_host, self.config.local_port)
+        )
+        self._transport = transport
+
+    @property
+    def local_port(self) -> int:
+        if self._transport is None:
+            raise RuntimeError("link not open")
+        return int(self._transport.get_extra_info("sockname")[1])
+
+    def heard(self, addr: tuple[str, int]) -> None:
+        """A valid MAVLink packet came from addr: make it our partner (if following)."""
+        self.heard_from = addr
+        if self.config.follow_sender:
+            self.remote = addr
+
+    def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            self._rx.put_nowait(Datagram(self.config.name, bytes(data), addr))
+        except asyncio.QueueFull:
+            self.rx_dropped_queue_full += 1
+
+    def send(self, data: bytes) -> None:
+        if self._transport is None or self._transport.is_closing():
+            return
+        try:
+            self._transport.sendto(data, self.remote)
+        except OSError as exc:  # pragma: no cover - depends on the OS
+            self.send_errors += 1
+            log.debug("link %s: send failed: %s", self.config.name, exc)
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+
+def px4_sitl_links(instance: int, *, base_api: int = 14540, gcs_port: int = 14550,
+                   bind_ports: bool = True) -> list[LinkConfig]:
+    """PX4 SITL layout: instance i binds 14580+i and sends to 14540+i (offboard API link),
+    binds 18570+i and sends to 14550 (GCS link). bind_ports=False binds OS-chosen ports."""
+    return [
+        LinkConfig("api", 14580 + instance if bind_ports else 0, remote_port=base_api + instance),
+        LinkConfig("gcs", 18570 + instance if bind_ports else 0, remote_port=gcs_port),
+    ]
+
+
+def ardupilot_sitl_links(instance: int, *, bind_ports: bool = True) -> list[LinkConfig]:
+    """ArduPilot SITL's own convention is a TCP server on 5760+10i (MAVProxy then fans out to UDP
+    14550/14551). The mock has no TCP; it speaks UDP the way MAVProxy's --out does: it sends to
+    14550+10i (GCS) and 14551+10i (API), binding 15760+10i / 15761+10i for replies."""
+    return [
+        LinkConfig("api", 15761 + 10 * instance if bind_ports else 0,
+                   remote_port=14551 + 10 * instance),
+        LinkConfig("gcs", 15760 + 10 * instance if bind_ports else 0,
+                   remote_port=14550 + 10 * instance),
+    ]

@@ -23,7 +23,9 @@ EXIT_INVALID = 2
 
 def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     """The positional MISSION file and the repeatable --set PATH=VALUE, shared by mission commands."""
-    parser.add_argument("mission", metavar="MISSION.yaml", help="mission file (or a bare config file)")
+    parser.add_argument(
+        "mission", metavar="MISSION.yaml", help="mission file (or a bare config file)"
+    )
     parser.add_argument(
         "--set",
         dest="overrides",
@@ -67,8 +69,10 @@ def _run_check(args: argparse.Namespace) -> int:
     from flightapp.config import ConfigError, load_mission
 
     if not math.isfinite(args.required_margin) or args.required_margin < 0:
-        print(f"flightapp: --required-margin must be a finite rate >= 0, got {args.required_margin}",
-              file=sys.stderr)
+        print(
+            f"flightapp: --required-margin must be a finite rate >= 0, got {args.required_margin}",
+            file=sys.stderr,
+        )
         return EXIT_INVALID
     try:
         mission = load_mission(args.mission, args.overrides)
@@ -78,14 +82,19 @@ def _run_check(args: argparse.Namespace) -> int:
     try:
         gains = mission.gains()
     except (ValueError, ArithmeticError) as e:
-        print(f"flightapp: {mission.path}: gains: cannot design per-vehicle gains: {e}", file=sys.stderr)
+        print(
+            f"flightapp: {mission.path}: gains: cannot design per-vehicle gains: {e}",
+            file=sys.stderr,
+        )
         return EXIT_INVALID
 
     from flightapp.core.analysis import analyze
     from flightapp.core.control import xi_star_saturated
 
     params, m_hat, sats = mission.system_params(), mission.m_hat(), mission.saturations()
-    report = analyze(params, gains, m_hat, base=mission.base_gains(), required_margin=args.required_margin)
+    report = analyze(
+        params, gains, m_hat, base=mission.base_gains(), required_margin=args.required_margin
+    )
     failures: list[str] = []
     if sats.i_z is not None and xi_star_saturated(params, gains, m_hat, sats.i_z) is None:
         failures.append(
@@ -105,14 +114,240 @@ def _run_check(args: argparse.Namespace) -> int:
 
         from flightapp.report.check import render_check
 
-        render_check(Console(file=sys.stdout), mission, gains, report, args.required_margin, failures)
+        render_check(
+            Console(file=sys.stdout), mission, gains, report, args.required_margin, failures
+        )
     return EXIT_OK if stable else EXIT_FAILED
+
+
+# -------------------------------------------------------------------------------------------- fly
+
+
+def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "fly",
+        help="fly the mission: connect, preflight, arm, take off with the bar, the plan, land",
+        description="Fly the mission. With --sim, start the built-in SITL world (physics, mock PX4 / "
+        "ArduPilot autopilots speaking MAVLink, mocap emitter) and fly in it; without it, connect to "
+        "the endpoints the mission names. Exit 0 when the mission completed, 1 when it did not "
+        "(aborted: see the summary), 2 on invalid input.",
+    )
+    add_mission_arguments(p)
+    p.add_argument("--sim", action="store_true", help="fly in the built-in SITL world")
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        metavar="K",
+        help="SITL only: K x real time on lockstep virtual time (default: the mission's sim.speed, 1)",
+    )
+    p.add_argument("--no-tui", action="store_true", help="run headless (progress on stderr)")
+    p.add_argument(
+        "--summary", metavar="FILE", default=None, help="write the JSON flight summary here"
+    )
+    p.add_argument(
+        "--log-dir", metavar="DIR", default="runs", help="where the flight log goes (default runs/)"
+    )
+    p.add_argument(
+        "--yes", action="store_true", help="SITL only: skip the operator's take-off confirmation"
+    )
+    p.add_argument(
+        "--auto-ports",
+        action="store_true",
+        help="SITL only: OS-chosen free ports instead of PX4's SITL layout (parallel runs)",
+    )
+    p.add_argument(
+        "--max-duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="abort (autopilots land) after S seconds of flight time",
+    )
+    p.set_defaults(run=_run_fly)
+
+
+def _run_fly(args: argparse.Namespace) -> int:
+    import json
+    import logging
+    from pathlib import Path
+
+    from flightapp.config import ConfigError, load_mission
+
+    if not args.sim and (args.yes or args.auto_ports or args.speed is not None):
+        print("flightapp: --yes, --auto-ports and --speed are for --sim only", file=sys.stderr)
+        return EXIT_INVALID
+    if args.speed is not None and not args.speed > 0:
+        print(f"flightapp: --speed must be > 0, got {args.speed}", file=sys.stderr)
+        return EXIT_INVALID
+    try:
+        mission = load_mission(args.mission, args.overrides)
+        mission.gains()
+    except ConfigError as e:
+        _print_config_error(e)
+        return EXIT_INVALID
+    except (ValueError, ArithmeticError) as e:
+        print(f"flightapp: {args.mission}: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    if mission.plan is None:
+        print(f"flightapp: {mission.path}: the mission has no plan to fly", file=sys.stderr)
+        return EXIT_INVALID
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    for noisy in ("flightapp.sim",):
+        logging.getLogger(noisy).setLevel(logging.WARNING)
+
+    from flightapp.runtime.app import RuntimeOptions
+    from flightapp.runtime.launch import LaunchError, LaunchOptions, run_flight
+
+    opts = LaunchOptions(
+        sim=args.sim,
+        speed=args.speed,
+        auto_ports=args.auto_ports,
+        log_dir=Path(args.log_dir),
+        runtime=RuntimeOptions(assume_yes=args.yes, max_duration_s=args.max_duration),
+    )
+    try:
+        summary = run_flight(mission, opts)
+    except LaunchError as e:
+        print(f"flightapp: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    doc = summary.as_json()
+    if args.summary:
+        Path(args.summary).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    state = "COMPLETED" if summary.completed else f"NOT COMPLETED: {summary.abort_reason}"
+    print(f"flightapp: {mission.name}: {state}; log {summary.log}", file=sys.stderr)
+    return EXIT_OK if summary.completed else EXIT_FAILED
+
+
+# -------------------------------------------------------------------------------------------- sim
+
+
+def _add_sim(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "sim",
+        help="run the SITL world alone (mock autopilots on MAVLink, mocap emitter) until Ctrl-C",
+        description="Run the built-in SITL world for the mission and print its endpoints, so that "
+        "flightapp fly (without --sim), MAVSDK, pymavlink scripts or a ground station can connect.",
+    )
+    add_mission_arguments(p)
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        metavar="K",
+        help="K x real time on lockstep virtual time (only for clients that follow it)",
+    )
+    p.add_argument(
+        "--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds"
+    )
+    p.set_defaults(run=_run_sim)
+
+
+def _run_sim(args: argparse.Namespace) -> int:
+    import asyncio
+    import contextlib
+
+    from flightapp.config import ConfigError, load_mission
+
+    try:
+        mission = load_mission(args.mission, args.overrides)
+        mission.gains()
+    except ConfigError as e:
+        _print_config_error(e)
+        return EXIT_INVALID
+    except (ValueError, ArithmeticError) as e:
+        print(f"flightapp: {args.mission}: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    simc = mission.config.sim
+    speed = args.speed if args.speed is not None else (simc.speed if simc is not None else 1.0)
+    if not speed > 0:
+        print(f"flightapp: --speed must be > 0, got {speed}", file=sys.stderr)
+        return EXIT_INVALID
+
+    from flightapp.clock import Clock, WallClock
+    from flightapp.sim.world import SimWorld
+
+    async def main() -> None:
+        clock: Clock
+        if speed != 1.0:
+            from flightapp.sim.lockstep import LoopClock
+
+            clock = LoopClock(speed)
+        else:
+            clock = WallClock()
+        world = SimWorld(mission, clock)
+        task = asyncio.create_task(world.run())
+        await world.ready.wait()
+        flav = tuple(v.link.flavour for v in mission.config.vehicles)
+        print(f"flightapp sim: {mission.name} at {speed:g}x real time; endpoints:", flush=True)
+        for line in world.endpoints().describe(mission.vehicle_ids, (flav[0], flav[1])):
+            print(f"  {line}", flush=True)
+        try:
+            if args.duration is not None:
+                await clock.sleep(args.duration)
+            else:
+                await asyncio.Event().wait()
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+
+    try:
+        if speed != 1.0:
+            from flightapp.sim.lockstep import LockstepEventLoop
+
+            with asyncio.Runner(loop_factory=lambda: LockstepEventLoop(speed)) as runner:
+                runner.run(main())
+        else:
+            asyncio.run(main())
+    except KeyboardInterrupt:
+        print("flightapp sim: stopped", file=sys.stderr)
+    except OSError as e:
+        print(f"flightapp sim: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------------------------------- plot
+
+
+def _add_plot(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "plot",
+        help="draw the panels of the paper's Fig. 5 from a flight log",
+        description="Plot a flight log (.mcap): bar position and attitude, each vehicle's "
+        "position and control input, the integral terms and the estimated tensions.",
+    )
+    p.add_argument("log", metavar="LOG.mcap")
+    p.add_argument("-o", "--output", default=None, metavar="FIG.png", help="default: LOG with .png")
+    p.set_defaults(run=_run_plot)
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from flightapp.report.plot import plot_flight
+
+    log_path = Path(args.log)
+    if not log_path.is_file():
+        print(f"flightapp: {log_path}: no such flight log", file=sys.stderr)
+        return EXIT_INVALID
+    out = Path(args.output) if args.output else log_path.with_suffix(".png")
+    try:
+        plot_flight(log_path, out)
+    except ValueError as e:
+        print(f"flightapp: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    print(out)
+    return EXIT_OK
 
 
 # ------------------------------------------------------------------------------------------- main
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None], ...] = (
     _add_check,
+    _add_fly,
+    _add_sim,
+    _add_plot,
 )
 
 

@@ -263,6 +263,12 @@ class MotionProfile:
             integral_scale=0.0,
         )
 
+    def plan_time(self, t: float) -> float | None:
+        """Time on the plan's clock (holds excluded), None outside the plan."""
+        if self.phase is not Phase.PLAN:
+            return None
+        return self._tau(t) - self._plan_t0
+
     @property
     def reference(self) -> BarReference:
         return self._last_ref

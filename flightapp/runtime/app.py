@@ -34,7 +34,7 @@ from flightapp.core.analysis import analyze
 from flightapp.core.params import BarReference
 from flightapp.flight.cycle import CycleOutput, FlightController, MotionCommand, VehicleLimits
 from flightapp.flight.estimator import MocapEstimator, StateEstimate
-from flightapp.flight.profile import AIRBORNE_WITH_BAR, MotionProfile, Phase, ProfileTiming
+from flightapp.flight.profile import MotionProfile, Phase, ProfileTiming
 from flightapp.flight.setpoints import AttitudeThrustSetpoint, force_to_setpoint
 from flightapp.flight.trajectory import PoseTarget, ReferenceTrajectory, Transition
 from flightapp.links.base import AutopilotStatus, VehicleLink
@@ -462,10 +462,9 @@ class FlightRuntime:
             out = self.controller.step(t, est, cmd)
             sps = out.setpoints
             self.state.last_cycle = out
-            if phase in AIRBORNE_WITH_BAR:
+            if phase is Phase.PLAN:  # bar airborne, cables taut: the tension formula holds
                 for i in (0, 1):
                     self.stats.tensions[i].add(float(out.tensions[i]))
-            if phase is Phase.PLAN:
                 self.stats.add_error(
                     float(np.linalg.norm(out.position_error)), math.degrees(out.yaw_error)
                 )
@@ -479,9 +478,9 @@ class FlightRuntime:
             v.link.send_attitude_target(sp)
             v.last_sp = sp
         latency = self.clock.now() - obs.t_arrival
-        self.record(
-            "/control", _control_record(t, self.profile.phase, obs, est, cmd, out, sps, latency)
-        )
+        rec = _control_record(t, self.profile.phase, obs, est, cmd, out, sps, latency)
+        rec["plan_t"] = self.profile.plan_time(t)
+        self.record("/control", rec)
 
     def _idle_setpoints(
         self, est: StateEstimate

@@ -1,0 +1,216 @@
+"""Assembling a flight: clock, the SITL world (with --sim), links, mocap receiver, log, signals.
+
+The CLI calls `fly()`; the SITL tests call it too, with free ports and a faster clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+import socket
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from flightapp.clock import Clock, WallClock
+from flightapp.config.loader import Mission
+from flightapp.flight.profile import Phase, ProfileTiming
+from flightapp.links.base import Backend, LinkSettings, VehicleLink
+from flightapp.log.flightlog import FlightLogWriter, TlogWriter
+from flightapp.mavlink.modes import Flavour
+from flightapp.mavlink.url import parse_udp_url
+from flightapp.mocap.receiver import BodyMap, MocapReceiver
+from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
+from flightapp.runtime.events import FlightSummary
+from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
+
+log = logging.getLogger(__name__)
+
+
+class LaunchError(Exception):
+    """The flight cannot start as configured (says why); nothing was armed."""
+
+
+@dataclass(frozen=True, slots=True)
+class LaunchOptions:
+    sim: bool = True
+    speed: float | None = None  # SITL clock speed (None: the mission's sim.speed, default 1)
+    auto_ports: bool = False  # SITL: OS-chosen free ports instead of the PX4 SITL layout
+    log_dir: Path = Path("runs")
+    runtime: RuntimeOptions = field(default_factory=RuntimeOptions)
+    timing: ProfileTiming | None = None
+    install_signal_handlers: bool = True
+    backends: tuple[str, str] | None = None  # override each vehicle's link backend
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def link_settings(
+    mission: Mission, urls: tuple[str, str] | None, backends: tuple[str, str] | None
+) -> tuple[LinkSettings, LinkSettings]:
+    out = []
+    for i, v in enumerate(mission.config.vehicles):
+        backend = backends[i] if backends is not None else v.link.backend
+        out.append(
+            LinkSettings(
+                vehicle_id=v.id,
+                backend=Backend(backend),
+                flavour=Flavour(v.link.flavour),
+                url=urls[i] if urls is not None else v.link.url,
+                target_system=v.link.system_id,
+                target_component=v.link.component_id,
+            )
+        )
+    return out[0], out[1]
+
+
+def make_link(settings: LinkSettings, clock: Clock, tlog: TlogWriter | None) -> VehicleLink:
+    if settings.backend is Backend.MAVSDK:
+        from flightapp.links.mavsdk_link import MavsdkLink
+
+        return MavsdkLink(settings, clock, tlog)
+    from flightapp.links.pymavlink_link import PymavlinkLink
+
+    return PymavlinkLink(settings, clock, tlog)
+
+
+async def fly(
+    mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None = None
+) -> FlightSummary:
+    simc = mission.config.sim
+    speed = opts.speed if opts.speed is not None else (simc.speed if simc is not None else 1.0)
+    backends = opts.backends or tuple(v.link.backend for v in mission.config.vehicles)
+    if opts.sim and speed != 1.0 and "mavsdk" in backends:
+        raise LaunchError(
+            f"sim speed {speed:g}: the mavsdk backend runs MAVSDK's own wall-clock timers and needs "
+            "real time (speed 1); use the pymavlink backend for faster-than-real-time SITL"
+        )
+    if not opts.sim and speed != 1.0:
+        raise LaunchError("a clock speed other than 1 is only for --sim")
+    clock: Clock
+    if opts.sim and speed != 1.0:
+        from flightapp.sim.lockstep import LockstepEventLoop, LoopClock
+
+        if not isinstance(asyncio.get_running_loop(), LockstepEventLoop):
+            raise LaunchError("faster-than-real-time SITL runs on a lockstep loop: use run_flight()")
+        clock = LoopClock(speed)
+    else:
+        clock = WallClock()
+    inbox = inbox or CommandInbox()
+    log_path = default_log_path(mission, opts.log_dir)
+    flight_log = FlightLogWriter(log_path, metadata={"mission": mission.name, "sim": str(opts.sim)})
+    tlogs = tuple(TlogWriter(log_path.with_suffix(f".{vid}.tlog")) for vid in mission.vehicle_ids)
+    mcfg = mission.config.mocap
+    names = (
+        mcfg.bar_body if mcfg is not None else "bar",
+        tuple(
+            (mcfg.vehicle_bodies.get(vid, vid) if mcfg is not None else vid)
+            for vid in mission.vehicle_ids
+        ),
+    )
+    allow = frozenset(mcfg.allow_from) if mcfg is not None and mcfg.allow_from is not None else None
+    receiver = MocapReceiver(BodyMap(names[0], (names[1][0], names[1][1])), clock, allow_from=allow)
+    listen = "127.0.0.1" if opts.sim else (mcfg.listen if mcfg is not None else "0.0.0.0")
+    port = 0 if (opts.sim and opts.auto_ports) else (mcfg.port if mcfg is not None else 5005)
+    try:
+        mocap_port = await receiver.open(listen, port)
+    except OSError as exc:
+        flight_log.close()
+        raise LaunchError(f"mocap: cannot listen on udp {listen}:{port}: {exc}") from exc
+    world = None
+    urls = None
+    if opts.sim:
+        from flightapp.sim.world import SimWorld
+
+        if opts.auto_ports:
+            api_ports = (free_udp_port(), free_udp_port())
+        else:  # the ports the mission's links listen on (PX4 SITL: 14540 + i)
+            api_ports = (
+                parse_udp_url(mission.config.vehicles[0].link.url).port,
+                parse_udp_url(mission.config.vehicles[1].link.url).port,
+            )
+        gcs_port = free_udp_port() if opts.auto_ports else 14550
+        world = SimWorld(
+            mission,
+            clock,
+            api_ports=api_ports,
+            gcs_port=gcs_port,
+            mocap_target=("127.0.0.1", mocap_port),
+        )
+        urls = (f"udpin://127.0.0.1:{api_ports[0]}", f"udpin://127.0.0.1:{api_ports[1]}")
+    settings = link_settings(mission, urls, opts.backends)
+    links = (make_link(settings[0], clock, tlogs[0]), make_link(settings[1], clock, tlogs[1]))
+    runtime = FlightRuntime(
+        mission, clock, links, receiver, flight_log, opts.runtime, inbox, opts.timing
+    )
+    loop = asyncio.get_running_loop()
+    if opts.install_signal_handlers:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(
+                sig, inbox.submit, OperatorCommand(Command.ABORT, f"signal {sig.name}")
+            )
+    try:
+        if world is None:
+            return await runtime.run()
+        return await _fly_with_world(runtime, world)
+    finally:
+        if opts.install_signal_handlers:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+        receiver.close()
+        for lk in links:
+            await lk.close()
+        for tl in tlogs:
+            tl.close()
+        flight_log.close()
+
+
+async def _fly_with_world(runtime: FlightRuntime, world: object) -> FlightSummary:
+    from flightapp.sim.world import SimWorld
+
+    assert isinstance(world, SimWorld)
+    world_task = asyncio.create_task(world.run(), name="sim-world")
+    try:
+        await world.ready.wait()
+        plan_watch = asyncio.create_task(
+            _schedule_disturbances(runtime, world), name="sim-disturbances"
+        )
+        try:
+            return await runtime.run()
+        finally:
+            plan_watch.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await plan_watch
+    finally:
+        world_task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await world_task
+
+
+async def _schedule_disturbances(runtime: FlightRuntime, world: object) -> None:
+    """The mission's SITL pushes are on the plan's clock: schedule them once the plan starts."""
+    from flightapp.sim.world import SimWorld
+
+    assert isinstance(world, SimWorld)
+    while runtime.profile.phase is not Phase.PLAN:
+        await runtime.clock.sleep(0.05)
+    t_plan = next(t for t, ph, _ in runtime.profile.transitions if ph is Phase.PLAN)
+    world.schedule_plan_disturbances(t_plan)
+
+
+def run_flight(mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None = None) -> FlightSummary:
+    """Run a flight to its end on the right event loop: lockstep virtual time for SITL faster than
+    real time (deterministic, immune to host load), the ordinary loop otherwise."""
+    simc = mission.config.sim
+    speed = opts.speed if opts.speed is not None else (simc.speed if simc is not None else 1.0)
+    if opts.sim and speed != 1.0:
+        from flightapp.sim.lockstep import LockstepEventLoop
+
+        with asyncio.Runner(loop_factory=lambda: LockstepEventLoop(speed)) as runner:
+            return runner.run(fly(mission, opts, inbox))
+    return asyncio.run(fly(mission, opts, inbox))

@@ -1,0 +1,225 @@
+"""The SITL world as one asyncio object: physics stepped on the injected clock, one mock autopilot per
+vehicle speaking MAVLink on UDP, and the mocap emitter streaming the bodies' poses.
+
+`flightapp sim MISSION` runs it alone; `flightapp fly MISSION --sim` runs it beside the flight runtime
+in the same process (same clock). The world starts as a lab does: the bar on the ground under the
+plan's first pose, each vehicle on the ground beside its end of the bar.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from dataclasses import dataclass
+
+from flightapp.clock import Clock
+from flightapp.config.loader import Mission
+from flightapp.core.model import STATE_DIM
+from flightapp.sim.autopilot import AutopilotConfig, LinkConfig, MockAutopilot
+from flightapp.sim.mocap_emitter import EmitterConfig, MocapEmitter
+from flightapp.sim.physics import (
+    Body,
+    BodyPose,
+    Gust,
+    Impulse,
+    SimVehicleConfig,
+    World,
+    WorldConfig,
+    on_ground_state,
+)
+
+log = logging.getLogger(__name__)
+
+PHYSICS_DT = 1e-3  # [s]
+MAX_STEPS_PER_WAKE = 200  # if the host stalls, the world slows down rather than spiralling
+
+
+@dataclass(frozen=True, slots=True)
+class SimEndpoints:
+    """Where the world's endpoints are, for the app and for other tools."""
+
+    api_ports: tuple[
+        int, int
+    ]  # UDP ports each autopilot sends its offboard-API link to (app listens)
+    autopilot_ports: tuple[
+        int, int
+    ]  # UDP ports the autopilots bind (replies go to the sender anyway)
+    gcs_port: int
+    mocap_target: tuple[str, int]
+
+    def app_urls(self, host: str = "127.0.0.1") -> tuple[str, str]:
+        return (f"udpin://{host}:{self.api_ports[0]}", f"udpin://{host}:{self.api_ports[1]}")
+
+    def describe(self, vehicle_ids: tuple[str, str], flavours: tuple[str, str]) -> list[str]:
+        out = []
+        for i in (0, 1):
+            out.append(
+                f"{vehicle_ids[i]} ({flavours[i]}, sysid {i + 1}): MAVLink offboard API -> udp 127.0.0.1:"
+                f"{self.api_ports[i]} (connect with udpin://0.0.0.0:{self.api_ports[i]}), "
+                f"ground station -> udp 127.0.0.1:{self.gcs_port}, autopilot bound at {self.autopilot_ports[i]}"
+            )
+        out.append(
+            f"mocap (flightapp wire format v1) -> udp {self.mocap_target[0]}:{self.mocap_target[1]}"
+        )
+        return out
+
+
+class SimWorld:
+    def __init__(
+        self,
+        mission: Mission,
+        clock: Clock,
+        *,
+        api_ports: tuple[int, int] = (14540, 14541),
+        gcs_port: int = 14550,
+        mocap_target: tuple[str, int] | None = None,
+        seed: int | None = None,
+        k_r_actual: tuple[float, float] | None = None,
+    ) -> None:
+        self.mission = mission
+        self.clock = clock
+        cfg = mission.config
+        params = mission.system_params()
+        gains = mission.gains()
+        tms = mission.thrust_models()
+        simc = cfg.sim
+        self.seed = seed if seed is not None else (simc.seed if simc is not None else 0)
+        k_r = k_r_actual or (gains[0].k_r, gains[1].k_r)
+        vcfg = tuple(SimVehicleConfig(thrust=tms[i], k_r=k_r[i]) for i in (0, 1))
+        wcfg = WorldConfig(
+            params=params, vehicles=(vcfg[0], vcfg[1]), bar_length=cfg.bar.length, seed=self.seed
+        )
+        plan = mission.plan
+        x0, y0, yaw0 = 0.0, 0.0, 0.0
+        if plan is not None:
+            first = plan.timeline()[0]
+            x0, y0 = float(first.target[0]), float(first.target[1])
+            yaw0 = math.radians(first.yaw_deg)
+        z0 = on_ground_state(params, yaw=yaw0, vehicle_offset=(0.0, 0.0, 0.0))
+        # each vehicle beside its end of the bar, 0.6 m further out along the bar
+        for i in (0, 1):
+            d = params.vehicles[i].d
+            out = math.copysign(abs(d) + 0.6, d)
+            z0[6 + 3 * i] = x0 + out * math.cos(yaw0)
+            z0[7 + 3 * i] = y0 + out * math.sin(yaw0)
+        z0[0], z0[1] = x0, y0
+        assert z0.shape == (STATE_DIM,)
+        self.world = World(wcfg, z0, yaw0=(yaw0, yaw0))
+        self.vehicle_ids = mission.vehicle_ids
+        mcfg = cfg.mocap
+        self._names = (
+            mcfg.bar_body if mcfg is not None else "bar",
+            *(
+                (mcfg.vehicle_bodies.get(vid, vid) if mcfg is not None else vid)
+                for vid in self.vehicle_ids
+            ),
+        )
+        port = mcfg.port if mcfg is not None else 5005
+        self.mocap_target = mocap_target or ("127.0.0.1", port)
+        rate = mcfg.rate_hz if mcfg is not None else 100.0
+        self.emitter = MocapEmitter(
+            self._poses,
+            self.mocap_target,
+            clock,
+            EmitterConfig(
+                rate_hz=rate,
+                position_noise_std_m=simc.mocap_noise_m if simc is not None else 0.0005,
+                orientation_noise_std_rad=simc.mocap_noise_rad if simc is not None else 0.002,
+                latency_s=simc.mocap_latency_s if simc is not None else 0.002,
+                seed=self.seed,
+            ),
+        )
+        self.autopilots: list[MockAutopilot] = []
+        for i, v in enumerate(cfg.vehicles):
+            flavour = v.link.flavour
+            params_override: dict[str, float] = {}
+            if flavour == "ardupilot":
+                params_override["GUID_OPTIONS"] = 8.0  # thrust as thrust, as the field kit asks
+            apc = AutopilotConfig(
+                flavour=flavour,
+                instance=i,
+                system_id=v.link.system_id,
+                component_id=v.link.component_id,
+                links=[
+                    LinkConfig("api", 0, remote_port=api_ports[i]),
+                    LinkConfig("gcs", 0, remote_port=gcs_port),
+                ],
+                params=params_override,
+            )
+            self.autopilots.append(MockAutopilot(apc, self.world.vehicle_port(i), clock))
+        self.api_ports = api_ports
+        self.gcs_port = gcs_port
+        self.ready = asyncio.Event()
+        self.physics_steps = 0
+        self.backlog_dropped_s = 0.0
+
+    def _poses(self) -> tuple[BodyPose, BodyPose, BodyPose]:
+        poses = self.world.body_poses()
+        return (
+            BodyPose(self._names[0], poses[0].position, poses[0].quaternion),
+            BodyPose(self._names[1], poses[1].position, poses[1].quaternion),
+            BodyPose(self._names[2], poses[2].position, poses[2].quaternion),
+        )
+
+    def endpoints(self) -> SimEndpoints:
+        return SimEndpoints(
+            api_ports=self.api_ports,
+            autopilot_ports=(
+                self.autopilots[0].link_port("api"),
+                self.autopilots[1].link_port("api"),
+            ),
+            gcs_port=self.gcs_port,
+            mocap_target=self.mocap_target,
+        )
+
+    def body(self, name: str) -> Body:
+        if name == "bar":
+            return Body.BAR
+        if name in self.vehicle_ids:
+            return (Body.VEHICLE1, Body.VEHICLE2)[self.vehicle_ids.index(name)]
+        raise ValueError(f"sim.disturbances: unknown body {name!r} (use 'bar' or a vehicle id)")
+
+    def schedule_plan_disturbances(self, plan_start_sim_t: float) -> None:
+        """Schedule the mission's sim.disturbances, whose times are on the plan's clock."""
+        simc = self.mission.config.sim
+        if simc is None:
+            return
+        # the physics has its own time axis (world.t); map the clock time onto it
+        offset = self.world.t - self.clock.now()
+        for d in simc.disturbances:
+            t = plan_start_sim_t + d.at + offset
+            body = self.body(d.body)
+            if d.impulse is not None:
+                self.world.schedule(Impulse(t, body, d.impulse))
+            elif d.force is not None and d.duration is not None:
+                self.world.schedule(Gust(t, d.duration, body, d.force))
+
+    async def run(self) -> None:
+        async with asyncio.TaskGroup() as tg:
+            for ap in self.autopilots:
+                await ap.__aenter__()
+            try:
+                tg.create_task(self._physics(), name="physics")
+                tg.create_task(self.emitter.run(), name="mocap-emitter")
+                self.ready.set()
+                await asyncio.Event().wait()
+            finally:
+                for ap in self.autopilots:
+                    await ap.__aexit__(None, None, None)
+
+    async def _physics(self) -> None:
+        t_phys = self.clock.now()
+        while True:
+            target = self.clock.now()
+            n = min(MAX_STEPS_PER_WAKE, int((target - t_phys) / PHYSICS_DT))
+            for _ in range(n):
+                self.world.step(PHYSICS_DT)
+            t_phys += n * PHYSICS_DT
+            if target - t_phys > MAX_STEPS_PER_WAKE * PHYSICS_DT:
+                # fell behind (host overloaded): the world pauses for the backlog rather than
+                # spiralling; counted so that a run that did this can be told apart
+                self.backlog_dropped_s += target - t_phys
+                t_phys = target
+            self.physics_steps += n
+            await self.clock.sleep(0.002)

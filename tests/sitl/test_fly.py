@@ -1,0 +1,77 @@
+"""Acceptance of `flightapp fly` in SITL (issue: flight-execution application): whole missions flown
+through real UDP sockets and real MAVLink against the mock autopilots, the paper's physics and the
+mocap emitter. pymavlink-only runs use lockstep time (as fast as the host allows, deterministic);
+runs with the MAVSDK backend need real time."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flightapp.config import load_mission
+from flightapp.core.control import xi_star
+from tests.sitl.flights import MISSIONS, fly_sitl, plan_trace
+
+pytestmark = pytest.mark.sitl
+
+BOTH_PYMAVLINK = ["vehicles[0].link.backend=pymavlink", "vehicles[1].link.backend=pymavlink"]
+
+
+def _assert_safe_completion(summary) -> None:  # type: ignore[no-untyped-def]
+    assert summary.completed, summary.abort_reason
+    assert not summary.aborted
+    kinds = [e.text for e in summary.events]
+    assert "both vehicles disarmed" in kinds
+
+
+@pytest.mark.timeout(300)
+def test_paper_experiment_settles_after_each_transition_and_each_push(tmp_path: Path) -> None:
+    s = fly_sitl("paper_experiment.yaml", tmp_path, BOTH_PYMAVLINK)
+    _assert_safe_completion(s)
+    tr = plan_trace(s.log)
+    # settled before each change of setpoint, and after each push (pushes at plan time 100 s, 110 s)
+    for t0, t1, what in (
+        (40.0, 55.0, "initial hover"),
+        (70.0, 80.0, "after +0.5 m in x and the turn to the x axis"),
+        (92.0, 100.0, "after the move in y"),
+        (106.0, 110.0, "after the push on the Tarot"),
+        (118.0, 125.0, "after the push on the ASTEC"),
+    ):
+        w = tr.window(t0, t1)
+        assert w.sum() > 100, what
+        assert tr.pos_err[w].max() < 0.05, f"{what}: {tr.pos_err[w].max():.3f} m"
+        assert np.abs(tr.yaw_err_deg[w]).max() < 3.0, (
+            f"{what}: {np.abs(tr.yaw_err_deg[w]).max():.2f} deg"
+        )
+    # the pushes did move the bar (the test would not notice a missing disturbance otherwise)
+    assert tr.pos_err[tr.window(100.0, 104.0)].max() > 0.01
+    assert tr.pos_err[tr.window(110.0, 114.0)].max() > 0.01
+
+
+@pytest.mark.timeout(300)
+def test_unknown_bar_mass_is_carried_by_the_integrators(tmp_path: Path) -> None:
+    over = [*BOTH_PYMAVLINK, "m_hat=unknown"]
+    s = fly_sitl("hover.yaml", tmp_path, [*over, "plan.steps[0].goto.duration=60.0"])
+    _assert_safe_completion(s)
+    tr = plan_trace(s.log)
+    m = load_mission(MISSIONS / "hover.yaml", over)
+    expected = np.array(xi_star(m.system_params(), m.gains(), 0.0))
+    late = tr.window(45.0, 60.0)
+    np.testing.assert_allclose(tr.xi[late].mean(axis=0), expected, rtol=0.1)
+    assert tr.pos_err[late].max() < 0.05
+
+
+@pytest.mark.realtime
+@pytest.mark.timeout(200)
+@pytest.mark.parametrize("backends", [("mavsdk", "pymavlink"), ("pymavlink", "mavsdk")])
+def test_hover_with_one_vehicle_on_each_backend(tmp_path: Path, backends: tuple[str, str]) -> None:
+    """The paper flew two different flight controllers: one vehicle through each backend, either way
+    round (real time: MAVSDK runs its own wall-clock timers)."""
+    over = [f"vehicles[0].link.backend={backends[0]}", f"vehicles[1].link.backend={backends[1]}"]
+    s = fly_sitl("hover.yaml", tmp_path, over, speed=1.0)
+    _assert_safe_completion(s)
+    assert s.bar_pos_err_final_m is not None
+    assert s.bar_pos_err_final_m < 0.03
+    assert abs(s.bar_yaw_err_final_deg or 99.0) < 3.0

@@ -527,6 +527,44 @@ class SimDisturbance(Strict):
         return self
 
 
+FaultKind = Literal[
+    "drop_link",  # autopilot: MAVLink traffic dropped (direction in/out/both)
+    "refuse_arming",  # autopilot: pre-arm check fails
+    "reject_offboard",  # autopilot: OFFBOARD / GUIDED_NOGPS refused
+    "pilot_takeover",  # autopilot: the pilot flips the mode switch
+    "reboot",  # autopilot: silent for `duration`, then disarmed in its boot mode
+    "mocap_drop",  # mocap: the body is reported as not tracked
+    "mocap_freeze",  # mocap: the body's pose stops changing
+    "mocap_delay",  # mocap: the body's pose is `delay` seconds old
+    "cable_break",  # physics: the vehicle's cable breaks
+]
+_VEHICLE_FAULTS = ("drop_link", "refuse_arming", "reject_offboard", "pilot_takeover", "reboot", "cable_break")
+
+
+class SimFault(Strict):
+    """A fault injected into the SITL world (the safety supervisor's test bench)."""
+
+    kind: FaultKind
+    target: NonEmptyText = Field(description="a vehicle id; for mocap faults also 'bar'")
+    at: NonNegative = Field(0.0, description="when [s], on the clock named by `clock`")
+    clock: Literal["plan", "world"] = Field(
+        "plan", description="plan: from the plan's start; world: from the SITL world's start"
+    )
+    duration: Positive | None = Field(None, description="[s]; None: permanent")
+    direction: Literal["in", "out", "both"] = Field("both", description="drop_link only")
+    delay: Positive | None = Field(None, description="mocap_delay only [s]")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SimFault:
+        if self.kind == "mocap_delay" and self.delay is None:
+            raise ValueError("mocap_delay needs `delay`")
+        if self.kind != "mocap_delay" and self.delay is not None:
+            raise ValueError(f"`delay` is for mocap_delay, not {self.kind}")
+        if self.kind in _VEHICLE_FAULTS and self.target == "bar":
+            raise ValueError(f"{self.kind} needs a vehicle id as target, not 'bar'")
+        return self
+
+
 class SimConfig(Strict):
     """Software-in-the-loop options (provisional: the sim issue grows this section)."""
 
@@ -537,6 +575,7 @@ class SimConfig(Strict):
     mocap_noise_rad: NonNegative = Field(0.002, description="mocap orientation noise, std [rad]")
     mocap_latency_s: NonNegative = Field(0.002, description="capture -> send delay [s]")
     disturbances: list[SimDisturbance] = Field(default_factory=list)
+    faults: list[SimFault] = Field(default_factory=list)
 
 
 # ----------------------------------------------------------------------------------- documents
@@ -653,6 +692,23 @@ class MissionConfig(SystemConfig):
                 issues.append((("steps", k, "goto", "position"), "outside safety.geofence"))
         _raise(issues)
         return plan
+
+    @field_validator("sim")
+    @classmethod
+    def _sim_targets(cls, sim: SimConfig | None, info: ValidationInfo) -> SimConfig | None:
+        vs: list[VehicleConfig] | None = info.data.get("vehicles")
+        if sim is None or vs is None:
+            return sim
+        ids = [v.id for v in vs]
+        bad: list[tuple[Loc, str]] = []
+        for k, d in enumerate(sim.disturbances):
+            if d.body != "bar" and d.body not in ids:
+                bad.append((("disturbances", k, "body"), f"no body {d.body!r} (bar, {', '.join(ids)})"))
+        for k, f in enumerate(sim.faults):
+            if f.target != "bar" and f.target not in ids:
+                bad.append((("faults", k, "target"), f"no vehicle {f.target!r} (ids: {', '.join(ids)})"))
+        _raise(bad)
+        return sim
 
     @field_validator("mocap")
     @classmethod

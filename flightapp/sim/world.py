@@ -11,12 +11,24 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from flightapp.clock import Clock
 from flightapp.config.loader import Mission
+from flightapp.config.schema import SimFault
 from flightapp.core.model import STATE_DIM
-from flightapp.sim.autopilot import AutopilotConfig, LinkConfig, MockAutopilot
+from flightapp.sim.autopilot import (
+    AutopilotConfig,
+    DropLink,
+    Fault,
+    LinkConfig,
+    MockAutopilot,
+    PilotTakeover,
+    Reboot,
+    RefuseArming,
+    RejectOffboard,
+)
 from flightapp.sim.mocap_emitter import EmitterConfig, MocapEmitter
 from flightapp.sim.physics import (
     Body,
@@ -151,8 +163,12 @@ class SimWorld:
         self.api_ports = api_ports
         self.gcs_port = gcs_port
         self.ready = asyncio.Event()
+        self.t_start = clock.now()
         self.physics_steps = 0
         self.backlog_dropped_s = 0.0
+        self.plan_started = asyncio.Event()
+        self.plan_start_t = math.nan
+        self.faults_applied: list[tuple[float, str]] = []
 
     def _poses(self) -> tuple[BodyPose, BodyPose, BodyPose]:
         poses = self.world.body_poses()
@@ -181,7 +197,9 @@ class SimWorld:
         raise ValueError(f"sim.disturbances: unknown body {name!r} (use 'bar' or a vehicle id)")
 
     def schedule_plan_disturbances(self, plan_start_sim_t: float) -> None:
-        """Schedule the mission's sim.disturbances, whose times are on the plan's clock."""
+        """Schedule the mission's sim.disturbances (and plan-clock faults): times on the plan's clock."""
+        self.plan_start_t = plan_start_sim_t
+        self.plan_started.set()
         simc = self.mission.config.sim
         if simc is None:
             return
@@ -202,11 +220,62 @@ class SimWorld:
             try:
                 tg.create_task(self._physics(), name="physics")
                 tg.create_task(self.emitter.run(), name="mocap-emitter")
+                simc = self.mission.config.sim
+                for f in simc.faults if simc is not None else []:
+                    tg.create_task(self._fault(f), name=f"fault-{f.kind}-{f.target}")
                 self.ready.set()
                 await asyncio.Event().wait()
             finally:
                 for ap in self.autopilots:
                     await ap.__aexit__(None, None, None)
+
+    async def _fault(self, f: SimFault) -> None:
+        """Inject one fault of sim.faults at its time, and clear it after its duration."""
+        if f.clock == "plan":
+            await self.plan_started.wait()
+            await self.clock.sleep_until(self.plan_start_t + f.at)
+        else:
+            await self.clock.sleep_until(self.t_start + f.at)
+        clear = self.inject(f)
+        if f.duration is not None and clear is not None:
+            await self.clock.sleep(f.duration)
+            clear()
+
+    def inject(self, f: SimFault) -> Callable[[], None] | None:
+        """Apply a fault now; returns how to clear it (None: clears itself or is permanent)."""
+        self.faults_applied.append((self.clock.now(), f"{f.kind} {f.target}"))
+        log.warning("sim: fault %s on %s", f.kind, f.target)
+        if f.kind.startswith("mocap_"):
+            body_id = 1 + (0 if f.target == "bar" else 1 + self.vehicle_ids.index(f.target))
+            if f.kind == "mocap_drop":
+                self.emitter.drop_body(body_id)
+                return lambda: self.emitter.drop_body(body_id, on=False)
+            if f.kind == "mocap_freeze":
+                self.emitter.freeze_body(body_id)
+                return lambda: self.emitter.freeze_body(body_id, on=False)
+            assert f.delay is not None
+            self.emitter.delay_body(body_id, f.delay)
+            return lambda: self.emitter.delay_body(body_id, 0.0)
+        i = self.vehicle_ids.index(f.target)
+        ap = self.autopilots[i]
+        if f.kind == "cable_break":
+            self.world.break_cable(i)
+            return None
+        if f.kind == "drop_link":
+            ap.inject(DropLink(direction=f.direction, duration_s=f.duration))
+            return None
+        if f.kind == "reboot":
+            ap.inject(Reboot(duration_s=f.duration))
+            return None
+        fault: Fault
+        if f.kind == "refuse_arming":
+            fault = RefuseArming()
+        elif f.kind == "reject_offboard":
+            fault = RejectOffboard()
+        else:
+            fault = PilotTakeover()
+        ap.inject(fault)
+        return ap.clear_faults
 
     async def _physics(self) -> None:
         t_phys = self.clock.now()

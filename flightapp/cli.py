@@ -264,7 +264,7 @@ def _run_sim(args: argparse.Namespace) -> int:
         return EXIT_INVALID
 
     from flightapp.clock import Clock, WallClock
-    from flightapp.sim.world import SimWorld
+    from flightapp.sim.world import SimWorld, mission_api_ports
 
     async def main() -> None:
         clock: Clock
@@ -274,7 +274,7 @@ def _run_sim(args: argparse.Namespace) -> int:
             clock = LoopClock(speed)
         else:
             clock = WallClock()
-        world = SimWorld(mission, clock)
+        world = SimWorld(mission, clock, api_ports=mission_api_ports(mission))
         task = asyncio.create_task(world.run())
         await world.ready.wait()
         flav = tuple(v.link.flavour for v in mission.config.vehicles)

@@ -19,7 +19,6 @@ from flightapp.flight.profile import Phase, ProfileTiming
 from flightapp.links.base import Backend, LinkSettings, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter, TlogWriter
 from flightapp.mavlink.modes import Flavour
-from flightapp.mavlink.url import parse_udp_url
 from flightapp.mocap.receiver import BodyMap, MocapReceiver
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
 from flightapp.runtime.events import FlightSummary
@@ -125,15 +124,12 @@ async def fly(
     world = None
     urls = None
     if opts.sim:
-        from flightapp.sim.world import SimWorld
+        from flightapp.sim.world import SimWorld, mission_api_ports
 
         if opts.auto_ports:
             api_ports = (free_udp_port(), free_udp_port())
-        else:  # the ports the mission's links listen on (PX4 SITL: 14540 + i)
-            api_ports = (
-                parse_udp_url(mission.config.vehicles[0].link.url).port,
-                parse_udp_url(mission.config.vehicles[1].link.url).port,
-            )
+        else:
+            api_ports = mission_api_ports(mission)
         gcs_port = free_udp_port() if opts.auto_ports else 14550
         world = SimWorld(
             mission,

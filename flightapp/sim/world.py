@@ -77,6 +77,15 @@ class SimEndpoints:
         return out
 
 
+def mission_api_ports(mission: Mission) -> tuple[int, int]:
+    """The UDP ports the mission's links listen on: where each mock autopilot sends its API link
+    (PX4 SITL: 14540 + i)."""
+    from flightapp.mavlink.url import parse_udp_url
+
+    vs = mission.config.vehicles
+    return parse_udp_url(vs[0].link.url).port, parse_udp_url(vs[1].link.url).port
+
+
 class SimWorld:
     def __init__(
         self,

@@ -353,7 +353,10 @@ class FlightRuntime:
         ask = self.opt.confirm
         prompt = f"Mission {self.mission.name!r}: preflight passed. Type 'fly' to arm both vehicles and take off: "
         if ask is None:
-            answer = await asyncio.to_thread(input, prompt)
+            try:
+                answer = await asyncio.to_thread(input, prompt)
+            except EOFError:  # no terminal to ask: that is not a yes
+                answer = ""
             ok = answer.strip().lower() == "fly"
         else:
             ok = await ask(prompt)

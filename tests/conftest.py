@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import asyncio
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -41,3 +44,16 @@ def paper_params() -> SystemParams:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261212)
+
+
+def pytest_asyncio_loop_factories(
+    config: pytest.Config, item: pytest.Item
+) -> dict[str, Callable[[], asyncio.AbstractEventLoop]] | None:
+    """Tests marked `lockstep` run on lockstep virtual time (flightapp.sim.lockstep): host load then
+    slows a test down instead of making it miss deadlines (a ScaledClock at 4x turned a stall of the
+    shared 2-core CI machine into a failed climb). Others get the default loop."""
+    if item.get_closest_marker("lockstep") is None:
+        return None
+    from flightapp.sim.lockstep import LockstepEventLoop
+
+    return {"lockstep": LockstepEventLoop}

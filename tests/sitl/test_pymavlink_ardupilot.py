@@ -1,4 +1,4 @@
-"""(b) A pymavlink client flies the ArduCopter-flavoured mock in GUIDED_NOGPS (ScaledClock, the
+"""(b) A pymavlink client flies the ArduCopter-flavoured mock in GUIDED_NOGPS (lockstep time, the
 client driven by the same clock): climb-rate thrust, then GUID_OPTIONS bit 3 thrust, tilt."""
 
 from __future__ import annotations
@@ -9,13 +9,13 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from flightapp.clock import ScaledClock
+from flightapp.clock import Clock
 from flightapp.frames import quat_to_rot, rot_ned_frd_to_enu_flu  # noqa: F401 - frames doc
 from flightapp.sim.autopilot import AutopilotConfig
 from flightapp.sim.autopilot.testing import MavClient, free_rig
+from flightapp.sim.lockstep import LoopClock
 
-pytestmark = pytest.mark.sitl
-SPEED = 4.0
+pytestmark = [pytest.mark.sitl, pytest.mark.lockstep]
 CUSTOM = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
@@ -24,7 +24,7 @@ def q_roll(deg: float) -> list[float]:
     return [math.cos(h), math.sin(h), 0.0, 0.0]
 
 
-async def stream(c: MavClient, clock: ScaledClock, q: list[float], thrust: float) -> None:
+async def stream(c: MavClient, clock: Clock, q: list[float], thrust: float) -> None:
     while True:
         c.send(c.mav.set_attitude_target_encode(0, 1, 1, 0b111, q, 0, 0, 0, thrust))
         await clock.sleep(0.05)
@@ -32,7 +32,7 @@ async def stream(c: MavClient, clock: ScaledClock, q: list[float], thrust: float
 
 @pytest.mark.asyncio
 async def test_pymavlink_guided_nogps() -> None:
-    clock = ScaledClock(SPEED)
+    clock = LoopClock()
     cfg = AutopilotConfig("ardupilot", params={"MOT_THST_HOVER": 0.49})  # tuned hover
     async with free_rig(cfg, clock) as rig, \
             MavClient(rig.ap.link_port("gcs")) as c:

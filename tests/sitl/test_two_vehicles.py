@@ -8,16 +8,17 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from flightapp.clock import ScaledClock
+from flightapp.clock import Clock
 from flightapp.sim.autopilot import AutopilotConfig
 from flightapp.sim.autopilot.testing import MavClient, free_rig
 from flightapp.sim.free_vehicle import FreeVehicle
+from flightapp.sim.lockstep import LoopClock
 
-pytestmark = pytest.mark.sitl
+pytestmark = [pytest.mark.sitl, pytest.mark.lockstep]
 CUSTOM = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
-async def stream(c: MavClient, clock: ScaledClock, sysid: int, thrust: float) -> None:
+async def stream(c: MavClient, clock: Clock, sysid: int, thrust: float) -> None:
     while True:
         c.send(c.mav.set_attitude_target_encode(0, sysid, 1, 0b111, [1, 0, 0, 0], 0, 0, 0,
                                                 thrust))
@@ -26,7 +27,7 @@ async def stream(c: MavClient, clock: ScaledClock, sysid: int, thrust: float) ->
 
 @pytest.mark.asyncio
 async def test_two_vehicles_independent() -> None:
-    clock = ScaledClock(4.0)
+    clock = LoopClock()
     v1, v2 = FreeVehicle(), FreeVehicle(position=np.array([2.0, 0.0, 0.0]))
     async with free_rig(AutopilotConfig("px4", instance=0), clock, vehicle=v1) as r1, \
             free_rig(AutopilotConfig("ardupilot", instance=1), clock, vehicle=v2) as r2, \

@@ -132,7 +132,7 @@ class MavClient:
 
     async def recv(self, mtype: str | tuple[str, ...], within_s: float = 5.0,
                    cond: Callable[[Any], bool] | None = None) -> Any:
-        """Next message of a type (and condition), within `within_s` wall seconds."""
+        """Next message of a type (and condition), within `within_s` seconds of the loop's time."""
         types = (mtype,) if isinstance(mtype, str) else mtype
         async with asyncio.timeout(within_s):
             while True:

@@ -1,4 +1,4 @@
-"""Mock autopilot behaviour over real UDP on 127.0.0.1 (pymavlink client, ScaledClock)."""
+"""Mock autopilot behaviour over real UDP on 127.0.0.1 (pymavlink client, lockstep time)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from flightapp.clock import ScaledClock
+from flightapp.clock import Clock
 from flightapp.sim.autopilot import (
     AutopilotConfig,
     DropLink,
@@ -20,8 +20,9 @@ from flightapp.sim.autopilot import (
 )
 from flightapp.sim.autopilot.px4 import px4_custom_mode
 from flightapp.sim.autopilot.testing import MavClient, free_rig
+from flightapp.sim.lockstep import LoopClock
 
-SPEED = 5.0
+pytestmark = pytest.mark.lockstep
 ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
 SET_MODE = M.MAV_CMD_DO_SET_MODE
 CUSTOM = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -33,7 +34,7 @@ def att_target(c: MavClient, thrust: float, sysid: int = 1, q: tuple[float, ...]
     c.send(c.mav.set_attitude_target_encode(0, sysid, 1, mask, list(q), 0, 0, 0, thrust))
 
 
-async def stream_attitude(c: MavClient, clock: ScaledClock, thrust: float, hz: float = 20.0,
+async def stream_attitude(c: MavClient, clock: Clock, thrust: float, hz: float = 20.0,
                           q: tuple[float, ...] = (1, 0, 0, 0), sysid: int = 1) -> None:
     while True:
         att_target(c, thrust, sysid, q)
@@ -42,7 +43,7 @@ async def stream_attitude(c: MavClient, clock: ScaledClock, thrust: float, hz: f
 
 @pytest.mark.asyncio
 async def test_px4_heartbeat_arming_and_refusals() -> None:
-    clock = ScaledClock(SPEED)
+    clock = LoopClock()
     async with free_rig(AutopilotConfig("px4"), clock, vision=False) as rig, \
             MavClient(rig.ap.link_port("api")) as c:
         hb = await c.recv("HEARTBEAT")
@@ -79,7 +80,7 @@ async def test_px4_heartbeat_arming_and_refusals() -> None:
 
 @pytest.mark.asyncio
 async def test_px4_offboard_entry_needs_stream_and_loss_failsafe() -> None:
-    clock = ScaledClock(SPEED)
+    clock = LoopClock()
     cfg = AutopilotConfig("px4", params={"COM_OBL_RC_ACT": 4, "COM_FAIL_ACT_T": 0.0})
     async with free_rig(cfg, clock) as rig, MavClient(rig.ap.link_port("api")) as c:
         await c.recv("LOCAL_POSITION_NED", within_s=2.0)
@@ -114,7 +115,7 @@ async def test_px4_offboard_entry_needs_stream_and_loss_failsafe() -> None:
         assert hb.custom_mode == px4_custom_mode(4, 6)  # COM_OBL_RC_ACT 4 -> AUTO_LAND
         assert hb.system_status == M.MAV_STATE_CRITICAL
         # lands and disarms on touchdown
-        async with asyncio.timeout(30 / SPEED + 5):
+        async with asyncio.timeout(40.0):  # simulated seconds (lockstep)
             while rig.ap.armed:
                 await clock.sleep(0.2)
         assert rig.vehicle.truth().on_ground
@@ -122,7 +123,7 @@ async def test_px4_offboard_entry_needs_stream_and_loss_failsafe() -> None:
 
 @pytest.mark.asyncio
 async def test_params_and_message_interval() -> None:
-    clock = ScaledClock(SPEED)
+    clock = LoopClock()
     async with free_rig(AutopilotConfig("px4", instance=2), clock) as rig, \
             MavClient(rig.ap.link_port("gcs")) as c:
         sysid = 3
@@ -171,7 +172,7 @@ async def test_params_and_message_interval() -> None:
 
 @pytest.mark.asyncio
 async def test_bad_targets_and_unsupported_commands() -> None:
-    clock = ScaledClock(SPEED)
+    clock = LoopClock()
     async with free_rig(AutopilotConfig("px4"), clock) as rig, \
             MavClient(rig.ap.link_port("api")) as c:
         c.send(c.mav.command_long_encode(42, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))  # other system
@@ -190,7 +191,7 @@ async def test_bad_targets_and_unsupported_commands() -> None:
 
 @pytest.mark.asyncio
 async def test_faults_drop_reboot_pilot_takeover() -> None:
-    clock = ScaledClock(SPEED)
+    clock = LoopClock()
     async with free_rig(AutopilotConfig("px4"), clock) as rig, \
             MavClient(rig.ap.link_port("api")) as c:
         await c.recv("LOCAL_POSITION_NED", within_s=2.0)
@@ -205,11 +206,11 @@ async def test_faults_drop_reboot_pilot_takeover() -> None:
         await clock.sleep(0.3)
         c.drain()
         with pytest.raises(TimeoutError):  # 2 s of silence (heartbeat is 1 Hz)
-            await c.recv("HEARTBEAT", within_s=2.0 / SPEED)
+            await c.recv("HEARTBEAT", within_s=2.0)
         assert rig.ap.counters.tx_dropped_fault > 0
         await clock.sleep(1.0)
         assert await c.command(1, M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
-        async with asyncio.timeout(8.0 / SPEED):  # climbs to MIS_TAKEOFF_ALT (2.5 m)
+        async with asyncio.timeout(8.0):  # climbs to MIS_TAKEOFF_ALT (2.5 m), simulated s
             while rig.vehicle.truth().position[2] < 1.5:
                 await clock.sleep(0.1)
         rig.ap.inject(PilotTakeover())
@@ -221,7 +222,7 @@ async def test_faults_drop_reboot_pilot_takeover() -> None:
         await clock.sleep(0.3)
         c.drain()
         with pytest.raises(TimeoutError):
-            await c.recv("HEARTBEAT", within_s=2.0 / SPEED)
+            await c.recv("HEARTBEAT", within_s=2.0)
         hb = await c.recv("HEARTBEAT", within_s=3.0)
         assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
         assert hb.custom_mode == px4_custom_mode(4, 3)
@@ -230,7 +231,7 @@ async def test_faults_drop_reboot_pilot_takeover() -> None:
 
 @pytest.mark.asyncio
 async def test_signing_rejects_unsigned_commands() -> None:
-    clock = ScaledClock(SPEED)
+    clock = LoopClock()
     key = bytes(range(32))
     async with free_rig(AutopilotConfig("px4", signing_key=key), clock) as rig, \
             MavClient(rig.ap.link_port("api")) as plain, \
@@ -246,7 +247,7 @@ async def test_signing_rejects_unsigned_commands() -> None:
 
 @pytest.mark.asyncio
 async def test_ardupilot_guided_nogps_climb_rate_and_timeout() -> None:
-    clock = ScaledClock(SPEED)
+    clock = LoopClock()
     async with free_rig(AutopilotConfig("ardupilot", params={"MOT_THST_HOVER": 0.49}), clock,
                         vision=False) as rig, \
             MavClient(rig.ap.link_port("api")) as c:
@@ -281,7 +282,7 @@ async def test_ardupilot_guided_nogps_climb_rate_and_timeout() -> None:
             task.cancel()
         assert await c.command(1, ARM, 0) != M.MAV_RESULT_ACCEPTED  # in the air: needs force
         assert await c.command(1, SET_MODE, CUSTOM, 9) == M.MAV_RESULT_ACCEPTED  # LAND
-        async with asyncio.timeout(40 / SPEED + 5):
+        async with asyncio.timeout(50.0):  # simulated seconds (lockstep)
             while rig.ap.armed:
                 await clock.sleep(0.2)
         assert rig.vehicle.truth().on_ground

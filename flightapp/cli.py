@@ -341,6 +341,130 @@ def _run_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# ----------------------------------------------------------------------------- abort / monitor
+
+
+def _add_abort(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "abort",
+        help="abort the running flight (local IPC): both autopilots land now",
+        description="Send abort to a flight running on this machine, through its control "
+        "socket (no network port). Exit 0 when the flight accepted it.",
+    )
+    p.add_argument(
+        "--socket",
+        default=None,
+        metavar="PATH",
+        help="the flight's control socket (default: the only running flight)",
+    )
+    p.set_defaults(run=_run_abort)
+
+
+def _find_socket(path: str | None) -> tuple[object | None, str]:
+    from pathlib import Path
+
+    from flightapp.runtime.ipc import running_flights
+
+    if path is not None:
+        return Path(path), ""
+    found = running_flights()
+    if not found:
+        return None, "no flight is running on this machine (no control socket)"
+    if len(found) > 1:
+        return None, "several flights are running; choose one with --socket: " + ", ".join(
+            map(str, found)
+        )
+    return found[0], ""
+
+
+def _run_abort(args: argparse.Namespace) -> int:
+    import asyncio
+    from pathlib import Path
+
+    from flightapp.runtime.ipc import send_command
+
+    path, why = _find_socket(args.socket)
+    if path is None:
+        print(f"flightapp abort: {why}", file=sys.stderr)
+        return EXIT_FAILED
+    assert isinstance(path, Path)
+
+    async def go() -> dict[str, object]:
+        async with asyncio.timeout(5.0):
+            return await send_command(path, "abort", role="abort")
+
+    try:
+        ack = asyncio.run(go())
+    except (OSError, TimeoutError) as e:
+        print(f"flightapp abort: {path}: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    ok = bool(ack.get("accepted"))
+    print(
+        f"flightapp abort: {'accepted' if ok else 'refused: ' + str(ack.get('why') or ack.get('error'))}"
+    )
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def _add_monitor(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "monitor",
+        help="watch a running flight (read-only; abort allowed)",
+        description="Attach to a flight running on this machine through its control socket.",
+    )
+    p.add_argument("--socket", default=None, metavar="PATH")
+    p.add_argument("--once", action="store_true", help="print one snapshot as JSON and exit")
+    p.set_defaults(run=_run_monitor)
+
+
+def _run_monitor(args: argparse.Namespace) -> int:
+    import asyncio
+    import json
+    from pathlib import Path
+
+    path, why = _find_socket(args.socket)
+    if path is None:
+        print(f"flightapp monitor: {why}", file=sys.stderr)
+        return EXIT_FAILED
+    assert isinstance(path, Path)
+
+    async def go() -> int:
+        reader, writer = await asyncio.open_unix_connection(str(path), limit=1 << 22)
+        writer.write(b'{"hello": "monitor", "version": 1}\n')
+        await writer.drain()
+        try:
+            while line := await reader.readline():
+                msg = json.loads(line)
+                if "snapshot" not in msg:
+                    continue
+                snap = msg["snapshot"]
+                if args.once:
+                    print(json.dumps(snap))
+                    return EXIT_OK
+                err = snap.get("position_error_m")
+                print(
+                    f"[{snap['t']:7.2f}] {snap['safety_state']:7s} phase {snap['phase']:8s} "
+                    f"err {'-' if err is None else f'{100 * err:5.1f} cm'}  "
+                    + "  ".join(
+                        f"{v['vehicle_id']}: {v['mode']}{' ARMED' if v['armed'] else ''}"
+                        for v in snap["vehicles"]
+                    ),
+                    flush=True,
+                )
+                if snap.get("done"):
+                    return EXIT_OK
+        finally:
+            writer.close()
+        return EXIT_OK
+
+    try:
+        return asyncio.run(go())
+    except (OSError, ValueError) as e:
+        print(f"flightapp monitor: {path}: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        return EXIT_OK
+
+
 # ------------------------------------------------------------------------------------------- main
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None], ...] = (
@@ -348,6 +472,8 @@ _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]],
     _add_fly,
     _add_sim,
     _add_plot,
+    _add_abort,
+    _add_monitor,
 )
 
 

@@ -68,6 +68,7 @@ class CycleOutput:
     cable_length_measured: tuple[float, float]  # |p_i - (p + d_i n)| [m]
     position_error: FloatArray  # bar position - reference [m]
     yaw_error: float  # bar heading - reference [rad]
+    vehicle_errors: tuple[float, float]  # |p_i - target_i| [m], target = p_i* + offset_i
 
 
 class FlightController:
@@ -142,6 +143,10 @@ class FlightController:
         tensions = M.tensions(z, out.u_world, self.cfg.params)
         cables = tuple(float(np.linalg.norm(M.cable_vector(z, self.cfg.params, i))) for i in (0, 1))
         n = est.n
+        targets = vehicle_reference_positions(self.cfg.params, ref)
+        verr = tuple(
+            float(np.linalg.norm(z[M.POS[i]] - targets[i] - cmd.offsets[i])) for i in (0, 1)
+        )
         return CycleOutput(
             t=t,
             u_world=out.u_world,
@@ -152,6 +157,7 @@ class FlightController:
             cable_length_measured=(cables[0], cables[1]),
             position_error=est.bar.position - np.asarray(ref.position),
             yaw_error=_wrap(math.atan2(float(n[1]), float(n[0])) - ref.yaw),
+            vehicle_errors=(verr[0], verr[1]),
         )
 
 

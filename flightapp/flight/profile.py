@@ -56,7 +56,9 @@ AIRBORNE_WITH_BAR = (Phase.ASCEND, Phase.PLAN, Phase.LOWER)
 class ProfileTiming:
     climb_s: float = 6.0
     lift_s: float = 3.0
-    ascend_speed: float = 0.25  # [m/s] peak speed of a min-jerk ascent / lowering (peak = 1.875 x mean)
+    ascend_speed: float = (
+        0.25  # [m/s] peak speed of a min-jerk ascent / lowering (peak = 1.875 x mean)
+    )
     min_transition_s: float = 4.0
     release_s: float = 3.0
     descend_s: float = 6.0
@@ -268,6 +270,24 @@ class MotionProfile:
         if self.phase is not Phase.PLAN:
             return None
         return self._tau(t) - self._plan_t0
+
+    @property
+    def plan_done(self) -> bool:
+        """The plan ran to its end (as opposed to a land request cutting it short)."""
+        return any(why.startswith("plan complete") for _, _, why in self.transitions)
+
+    def step_labels(self, plan_t: float | None) -> tuple[str, str]:
+        """(the step in force, the next one), for the operator."""
+        if plan_t is None:
+            order = [p.value for p in Phase]
+            k = order.index(self.phase.value)
+            nxt = order[k + 1] if k + 1 < len(order) else ""
+            return self.phase.value, nxt
+        targets = self.plan.targets
+        k = self.plan.segment_index(plan_t)
+        cur = targets[k].label if k >= 0 else ""
+        nxt = targets[k + 1].label if k + 1 < len(targets) else "land"
+        return cur, nxt
 
     @property
     def reference(self) -> BarReference:

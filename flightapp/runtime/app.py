@@ -20,6 +20,7 @@ import asyncio
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +32,7 @@ from flightapp import frames
 from flightapp.clock import Clock
 from flightapp.config.loader import Mission
 from flightapp.core.analysis import analyze
+from flightapp.core.model import tension_at_equilibrium as M_static_tensions
 from flightapp.core.params import BarReference
 from flightapp.flight.cycle import CycleOutput, FlightController, MotionCommand, VehicleLimits
 from flightapp.flight.estimator import MocapEstimator, StateEstimate
@@ -43,6 +45,7 @@ from flightapp.mavlink.modes import Flavour, ModeIntent
 from flightapp.mocap.receiver import MocapObservation, MocapReceiver
 from flightapp.runtime.events import EventKind, FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
+from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +69,7 @@ class RuntimeOptions:
     land_timeout_s: float = 30.0
     max_duration_s: float | None = None  # hard cap on the whole flight (SITL tests)
     confirm: Callable[[str], Awaitable[bool]] | None = None  # asks the operator; None: stdin prompt
+    control_socket: Path | None = None  # local IPC for `flightapp abort` / `monitor` (None: off)
 
 
 @dataclass(slots=True)
@@ -107,8 +111,9 @@ def plan_trajectory(mission: Mission) -> tuple[ReferenceTrajectory, float]:
         if initial is None:
             initial = ref
         trans = Transition.MINJERK if st.transition == "minjerk" else Transition.STEP
+        label = f"{st.kind} ({ref.position[0]:.2f}, {ref.position[1]:.2f}, {ref.position[2]:.2f}) m, {st.yaw_deg:.0f} deg"
         targets.append(
-            PoseTarget(st.start, ref.position, ref.yaw, trans, st.transition_time, st.kind)
+            PoseTarget(st.start, ref.position, ref.yaw, trans, st.transition_time, label)
         )
         end = st.end if st.end is not None else st.start + st.transition_time
     if initial is None:
@@ -157,6 +162,18 @@ class FlightRuntime:
         self._log_q: asyncio.Queue[tuple[str, float, Any]] = asyncio.Queue(maxsize=20000)
         self.log_dropped = 0
         self._phase_seen: Phase | None = None
+        self.control_server: Any = None  # flightapp.runtime.ipc.ControlServer while serving
+        self._latencies: deque[float] = deque(maxlen=250)
+        self._done = False
+        T = M_static_tensions(self.params)
+        safety_cfg = mission.config.safety
+        lo = getattr(safety_cfg, "tension_min_n", None) if safety_cfg is not None else None
+        hi = getattr(safety_cfg, "tension_max_n", None) if safety_cfg is not None else None
+        self.tension_limits = (
+            float(lo) if lo is not None else 0.3 * min(T),
+            float(hi) if hi is not None else 2.5 * max(T),
+        )
+        self._frame_times: deque[float] = deque(maxlen=101)
 
     # -- events and records ---------------------------------------------------------------
     def t_rel(self) -> float:
@@ -189,6 +206,13 @@ class FlightRuntime:
                 tg.create_task(self._logger_task(), name="logger")
                 tg.create_task(self._operator_task(), name="operator")
                 tg.create_task(self._sequencer_task(), name="sequencer")
+                if self.opt.control_socket is not None:
+                    from flightapp.runtime.ipc import ControlServer
+
+                    self.control_server = ControlServer(
+                        self.opt.control_socket, self.snapshot, self.inbox, self.clock
+                    )
+                    tg.create_task(self.control_server.serve(), name="control-socket")
         except* FlightOver:
             pass
         finally:
@@ -263,13 +287,17 @@ class FlightRuntime:
             await self.clock.sleep(0.05)
         await self._safe_end()
 
-    async def _confirmed(self, pred: Callable[[AutopilotStatus], bool], what: str, within: float = 3.0) -> bool:
+    async def _confirmed(
+        self, pred: Callable[[AutopilotStatus], bool], what: str, within: float = 3.0
+    ) -> bool:
         """An ACK is not the state: wait for the HEARTBEAT that shows it on both vehicles."""
         t_end = self.clock.now() + within
         while not all(pred(v.link.status()) for v in self.vehicles):
             if self.clock.now() > t_end:
                 late = [v.vid for v in self.vehicles if not pred(v.link.status())]
-                self._abort(f"{', '.join(late)}: {what} acknowledged but not reported within {within:g} s")
+                self._abort(
+                    f"{', '.join(late)}: {what} acknowledged but not reported within {within:g} s"
+                )
                 return False
             await self.clock.sleep(0.02)
         return True
@@ -381,7 +409,12 @@ class FlightRuntime:
             if st.heartbeat_age(now) > self.opt.link_lost_s:
                 self._abort(f"{v.vid}: link lost ({st.heartbeat_age(now):.1f} s without HEARTBEAT)")
                 return
-            if self.state.flying and v.attitude_mode_seen and not st.in_attitude_mode and st.connected:
+            if (
+                self.state.flying
+                and v.attitude_mode_seen
+                and not st.in_attitude_mode
+                and st.connected
+            ):
                 self._abort(f"{v.vid}: autopilot left the attitude mode (now {st.mode_name})")
                 return
             if self.state.flying and not st.armed and st.connected:
@@ -443,6 +476,7 @@ class FlightRuntime:
             t = obs.t_arrival
             self.estimator.update(t, obs.bar, obs.vehicles[0], obs.vehicles[1])
             self.state.last_obs = obs
+            self._frame_times.append(t)
             if t - t_last < 0.9 * period:
                 continue
             t_last = t
@@ -481,6 +515,7 @@ class FlightRuntime:
             v.link.send_attitude_target(sp)
             v.last_sp = sp
         latency = self.clock.now() - obs.t_arrival
+        self._latencies.append(latency)
         rec = _control_record(t, self.profile.phase, obs, est, cmd, out, sps, latency)
         rec["plan_t"] = self.profile.plan_time(t)
         self.record("/control", rec)
@@ -562,8 +597,132 @@ class FlightRuntime:
                 await asyncio.gather(*(v.link.disarm(force=True) for v in self.vehicles))
                 self.event(EventKind.SAFE, "KILL: both vehicles force-disarmed")
 
+    # -- observers ---------------------------------------------------------------------------
+    def safety_state(self) -> tuple[str, str]:
+        """(OK | WARN | HOLD | LANDING | ABORT, reason) for the operator."""
+        st = self.state
+        if st.aborted:
+            return "ABORT", st.abort_reason or ""
+        ph = self.profile.phase
+        if self.profile.land_requested or ph in (
+            Phase.LOWER,
+            Phase.RELEASE,
+            Phase.DESCEND,
+            Phase.LANDED,
+        ):
+            if self.profile.land_requested:
+                return "LANDING", "land requested"
+            return "LANDING", "plan complete"
+        if self.profile.holding:
+            return "HOLD", "operator hold"
+        out = st.last_cycle
+        if out is not None:
+            warn = [
+                f"{v.vid}: {what}"
+                for v, sp, sat in zip(self.vehicles, out.setpoints, out.saturation, strict=True)
+                for what, on in (
+                    ("tilt limited", sp.tilt_limited),
+                    ("thrust saturated", sp.thrust_saturated),
+                    ("law saturated", sat.any),
+                )
+                if on
+            ]
+            if warn:
+                return "WARN", "; ".join(warn)
+        return "OK", ""
+
+    def bar_mass_estimate(self) -> float | None:
+        """Eq. 15 turned around: m = m_hat - xi_i* k_iz^i m_i (d_j - d_i) / (g d_j), averaged over both
+        vehicles (meaningful once the integrators have settled with the bar airborne)."""
+        if self.profile.phase is not Phase.PLAN:
+            return None
+        p, g = self.params, self.ctrl_cfg.gains
+        xi = self.controller.xi
+        d = (p.d1, p.d2)
+        est = []
+        for i in (0, 1):
+            di, dj = d[i], d[1 - i]
+            est.append(
+                self.ctrl_cfg.m_hat
+                - xi[i] * g[i].ki_z * p.vehicles[i].mass * (dj - di) / (p.g * dj)
+            )
+        return 0.5 * (est[0] + est[1])
+
+    def snapshot(self) -> FlightSnapshot:
+        now = self.clock.now()
+        est, out, st = self.state.last_est, self.state.last_cycle, self.state
+        safety, reason = self.safety_state()
+        plan_t = self.profile.plan_time(now)
+        step, nxt = self.profile.step_labels(plan_t)
+        vs = []
+        for i, v in enumerate(self.vehicles):
+            ls = v.link.status()
+            sp = out.setpoints[i] if out is not None else None
+            vs.append(
+                VehicleSnapshot(
+                    vehicle_id=v.vid,
+                    backend=v.link.settings.backend.value,
+                    flavour=v.flavour.value,
+                    connected=ls.connected,
+                    heartbeat_age_s=None if ls.last_heartbeat is None else now - ls.last_heartbeat,
+                    mode=ls.mode_name,
+                    armed=ls.armed,
+                    in_attitude_mode=ls.in_attitude_mode,
+                    battery_pct=ls.battery_remaining,
+                    battery_v=ls.battery_voltage,
+                    mocap_age_s=None
+                    if est is None or not est.vehicles[i].seen
+                    else est.vehicles[i].age + (now - est.t),
+                    position=None if est is None else _t3(est.vehicles[i].position),
+                    position_error_m=None if out is None else out.vehicle_errors[i],
+                    thrust=None if sp is None else sp.thrust,
+                    thrust_n=None if sp is None else sp.thrust_n,
+                    thrust_saturated=bool(sp is not None and sp.thrust_saturated),
+                    tilt_deg=None if sp is None else math.degrees(sp.tilt),
+                    tilt_limited=bool(sp is not None and sp.tilt_limited),
+                    xi=self.controller.xi[i],
+                    yaw_offset_deg=math.degrees(v.yaw_offset),
+                )
+            )
+        ref = self.profile.reference
+        lat = sorted(self._latencies)
+        ft = self._frame_times
+        rate = (len(ft) - 1) / (ft[-1] - ft[0]) if len(ft) > 2 and ft[-1] > ft[0] else None
+        n = est.n if est is not None else None
+        return FlightSnapshot(
+            t=now - self._t0,
+            mission=self.mission.name,
+            phase=self.profile.phase.value,
+            plan_t=plan_t,
+            holding=self.profile.holding,
+            safety_state=safety,
+            safety_reason=reason,
+            step=step,
+            next_step=nxt,
+            bar_position=None if est is None else _t3(est.bar.position),
+            reference_position=ref.position if self.state.flying else None,
+            bar_yaw_deg=None if n is None else math.degrees(math.atan2(float(n[1]), float(n[0]))),
+            reference_yaw_deg=math.degrees(ref.yaw) if self.state.flying else None,
+            bar_pitch_deg=None
+            if n is None
+            else math.degrees(math.asin(max(-1.0, min(1.0, float(n[2]))))),
+            position_error_m=None if out is None else float(np.linalg.norm(out.position_error)),
+            yaw_error_deg=None if out is None else math.degrees(out.yaw_error),
+            tensions_n=None if out is None else (float(out.tensions[0]), float(out.tensions[1])),
+            tension_limits_n=self.tension_limits,
+            bar_mass_config_kg=self.params.m,
+            bar_mass_estimate_kg=self.bar_mass_estimate(),
+            latency_ms_p50=None if not lat else 1e3 * lat[len(lat) // 2],
+            latency_ms_max=None if not lat else 1e3 * lat[-1],
+            mocap_rate_hz=rate,
+            vehicles=(vs[0], vs[1]),
+            events=tuple((e.t, e.kind.value, e.text) for e in reversed(st.events[-50:])),
+            done=self._done,
+        )
+
     # -- summary -----------------------------------------------------------------------------
     def _summary(self) -> FlightSummary:
+        self._done = True
         ids = [v.vid for v in self.vehicles]
         tmin = {
             ids[i]: (r.lo if math.isfinite(r.lo) else None)
@@ -573,11 +732,21 @@ class FlightRuntime:
             ids[i]: (r.hi if math.isfinite(r.hi) else None)
             for i, r in enumerate(self.stats.tensions)
         }
-        completed = (not self.state.aborted) and self.profile.phase is Phase.LANDED
+        # completed: the plan ran to its end and both landed (an early land is safe, not complete)
+        completed = (
+            (not self.state.aborted)
+            and self.profile.phase is Phase.LANDED
+            and self.profile.plan_done
+        )
         return FlightSummary(
             completed=completed,
             aborted=self.state.aborted,
-            abort_reason=self.state.abort_reason,
+            abort_reason=self.state.abort_reason
+            or (
+                None
+                if completed or self.profile.phase is not Phase.LANDED
+                else "landed before the plan's end (land requested)"
+            ),
             duration_s=self.t_rel(),
             bar_pos_err_rms_m=self.stats.rms,
             bar_pos_err_final_m=self.stats.final_pos_err,
@@ -656,3 +825,7 @@ def unix_time() -> float:
 def default_log_path(mission: Mission, root: Path) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return root / f"{stamp}-{mission.name}.mcap"
+
+
+def _t3(v: Any) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))

@@ -41,6 +41,7 @@ class LaunchOptions:
     timing: ProfileTiming | None = None
     install_signal_handlers: bool = True
     backends: tuple[str, str] | None = None  # override each vehicle's link backend
+    control_socket: bool = True  # serve the local control socket (flightapp abort / monitor)
 
 
 def free_udp_port() -> int:
@@ -96,7 +97,9 @@ async def fly(
         from flightapp.sim.lockstep import LockstepEventLoop, LoopClock
 
         if not isinstance(asyncio.get_running_loop(), LockstepEventLoop):
-            raise LaunchError("faster-than-real-time SITL runs on a lockstep loop: use run_flight()")
+            raise LaunchError(
+                "faster-than-real-time SITL runs on a lockstep loop: use run_flight()"
+            )
         clock = LoopClock(speed)
     else:
         clock = WallClock()
@@ -199,7 +202,9 @@ async def _schedule_disturbances(runtime: FlightRuntime, world: object) -> None:
     world.schedule_plan_disturbances(t_plan)
 
 
-def run_flight(mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None = None) -> FlightSummary:
+def run_flight(
+    mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None = None
+) -> FlightSummary:
     """Run a flight to its end on the right event loop: lockstep virtual time for SITL faster than
     real time (deterministic, immune to host load), the ordinary loop otherwise."""
     simc = mission.config.sim

@@ -1,0 +1,147 @@
+"""Operator commands reach the flight through the control socket (local IPC): hold, resume, land,
+abort; a read-only monitor may only abort; `flightapp abort` from another process."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from flightapp.config import load_mission
+from flightapp.runtime.app import RuntimeOptions
+from flightapp.runtime.events import FlightSummary
+from flightapp.runtime.ipc import send_command
+from flightapp.runtime.launch import LaunchOptions, fly
+from flightapp.sim.lockstep import LockstepEventLoop, LoopClock
+from tests.sitl.flights import MISSIONS
+
+pytestmark = pytest.mark.sitl
+PYM = ["vehicles[0].link.backend=pymavlink", "plan.steps[0].goto.duration=60.0"]
+
+
+def _run(client, speed: float = math.inf, tmp: Path | None = None) -> tuple[FlightSummary, object]:  # type: ignore[no-untyped-def]
+    """Fly the hover mission on lockstep time with `client(socket_path)` running beside it."""
+    # Unix socket paths are limited to ~108 bytes: pytest's tmp paths can be longer
+    sock = Path(tempfile.mkdtemp(prefix="fa-")) / "ctl.sock"
+    m = load_mission(MISSIONS / "hover.yaml", PYM)
+    opts = LaunchOptions(
+        sim=True,
+        speed=speed,
+        auto_ports=True,
+        log_dir=tmp or Path("/tmp"),
+        runtime=RuntimeOptions(assume_yes=True, max_duration_s=300, control_socket=sock),
+        install_signal_handlers=False,
+    )
+
+    async def main() -> tuple[FlightSummary, object]:
+        flight = asyncio.create_task(fly(m, opts))
+        for _ in range(10_000):  # the socket appears once the runtime serves it
+            if sock.exists():
+                break
+            await asyncio.sleep(0.01)
+        result = await client(sock)
+        return await flight, result
+
+    with asyncio.Runner(loop_factory=lambda: LockstepEventLoop(speed)) as r:
+        return r.run(main())
+
+
+async def _snapshot(sock: Path) -> dict[str, object]:
+    import json
+
+    reader, writer = await asyncio.open_unix_connection(str(sock), limit=1 << 22)
+    writer.write(b'{"hello": "monitor", "version": 1}\n')
+    await writer.drain()
+    try:
+        while True:
+            msg = json.loads(await reader.readline())
+            if "snapshot" in msg:
+                return msg["snapshot"]  # type: ignore[no-any-return]
+    finally:
+        writer.close()
+
+
+async def _until_phase(sock: Path, phase: str) -> dict[str, object]:
+    clock = LoopClock()
+    while True:
+        snap = await _snapshot(sock)
+        if snap["phase"] == phase:
+            return snap
+        await clock.sleep(0.5)
+
+
+def test_operator_hold_resume_and_land(tmp_path: Path) -> None:
+    async def client(sock: Path) -> dict[str, object]:
+        clock = LoopClock()
+        await _until_phase(sock, "plan")
+        await clock.sleep(5.0)
+        assert (await send_command(sock, "hold"))["accepted"]
+        await clock.sleep(1.0)
+        a = await _snapshot(sock)
+        await clock.sleep(10.0)
+        b = await _snapshot(sock)
+        assert (await send_command(sock, "resume"))["accepted"]
+        await clock.sleep(2.0)
+        c = await _snapshot(sock)
+        assert (await send_command(sock, "land"))["accepted"]
+        return {"a": a, "b": b, "c": c}
+
+    s, res = _run(client, tmp=tmp_path)
+    assert isinstance(res, dict)
+    a, b, c = res["a"], res["b"], res["c"]
+    assert a["holding"] is True
+    assert a["safety_state"] == "HOLD"
+    assert a["plan_t"] == pytest.approx(b["plan_t"], abs=1e-9)  # the plan's clock stood still
+    assert c["holding"] is False
+    assert c["plan_t"] > b["plan_t"] + 1.0
+    # landed early on request: safe, both disarmed, but not the whole plan
+    assert not s.completed
+    assert not s.aborted
+    assert s.abort_reason == "landed before the plan's end (land requested)"
+    assert [e.text for e in s.events][-1] == "both vehicles disarmed"
+
+
+def test_read_only_monitor_may_abort_but_not_command(tmp_path: Path) -> None:
+    async def client(sock: Path) -> dict[str, object]:
+        await _until_phase(sock, "plan")
+        hold = await send_command(sock, "hold", role="monitor")
+        abort = await send_command(sock, "abort", role="monitor")
+        return {"hold": hold, "abort": abort}
+
+    s, res = _run(client, tmp=tmp_path)
+    assert isinstance(res, dict)
+    assert res["hold"]["accepted"] is False
+    assert "read-only" in res["hold"]["why"]
+    assert res["abort"]["accepted"] is True
+    assert s.aborted
+    assert s.abort_reason == "operator abort (from ipc monitor)"
+    texts = [e.text for e in s.events]
+    assert "both autopilots commanded to LAND" in texts
+    assert texts[-1] == "both vehicles disarmed"
+
+
+def test_flightapp_abort_from_another_terminal(tmp_path: Path) -> None:
+    async def client(sock: Path) -> tuple[int, str]:
+        await _until_phase(sock, "plan")
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable,
+            "-m",
+            "flightapp.cli",
+            "abort",
+            "--socket",
+            str(sock),
+            stdout=asyncio.subprocess.PIPE,
+            stderr=asyncio.subprocess.PIPE,
+        )
+        out, _ = await proc.communicate()
+        return proc.returncode or 0, out.decode()
+
+    s, res = _run(client, speed=5.0, tmp=tmp_path)
+    assert res == (0, "flightapp abort: accepted\n")
+    assert s.aborted
+    assert s.abort_reason == "operator abort (from ipc abort)"
+    assert [e.text for e in s.events][-1] == "both vehicles disarmed"

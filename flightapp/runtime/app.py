@@ -70,6 +70,9 @@ class RuntimeOptions:
     max_duration_s: float | None = None  # hard cap on the whole flight (SITL tests)
     confirm: Callable[[str], Awaitable[bool]] | None = None  # asks the operator; None: stdin prompt
     control_socket: Path | None = None  # local IPC for `flightapp abort` / `monitor` (None: off)
+    confirm_via_inbox: bool = (
+        False  # take-off confirmed by a CONFIRM command (dashboard), not stdin
+    )
 
 
 @dataclass(slots=True)
@@ -163,6 +166,8 @@ class FlightRuntime:
         self.log_dropped = 0
         self._phase_seen: Phase | None = None
         self.control_server: Any = None  # flightapp.runtime.ipc.ControlServer while serving
+        self.awaiting_confirmation = False
+        self._confirmed_event = asyncio.Event()
         self._latencies: deque[float] = deque(maxlen=250)
         self._done = False
         T = M_static_tensions(self.params)
@@ -378,6 +383,15 @@ class FlightRuntime:
         if self.opt.assume_yes:
             self.event(EventKind.COMMAND, "take-off confirmed (--yes)")
             return True
+        if self.opt.confirm_via_inbox:
+            self.awaiting_confirmation = True
+            self.event(EventKind.INFO, "preflight passed: waiting for the operator's confirmation")
+            try:
+                await self._confirmed_event.wait()
+            finally:
+                self.awaiting_confirmation = False
+            self.event(EventKind.COMMAND, "take-off confirmed by the operator")
+            return True
         ask = self.opt.confirm
         prompt = f"Mission {self.mission.name!r}: preflight passed. Type 'fly' to arm both vehicles and take off: "
         if ask is None:
@@ -583,7 +597,10 @@ class FlightRuntime:
             cmd: OperatorCommand = await self.inbox.get()
             now = self.clock.now()
             self.event(EventKind.COMMAND, f"{cmd.command.value} (from {cmd.source})")
-            if cmd.command is Command.HOLD:
+            if cmd.command is Command.CONFIRM:
+                if self.awaiting_confirmation:
+                    self._confirmed_event.set()
+            elif cmd.command is Command.HOLD:
                 self.profile.hold(now)
             elif cmd.command is Command.RESUME:
                 self.profile.resume(now)
@@ -718,6 +735,8 @@ class FlightRuntime:
             vehicles=(vs[0], vs[1]),
             events=tuple((e.t, e.kind.value, e.text) for e in reversed(st.events[-50:])),
             done=self._done,
+            awaiting_confirmation=self.awaiting_confirmation,
+            armed_any=any(v.link.status().armed for v in self.vehicles),
         )
 
     # -- summary -----------------------------------------------------------------------------

@@ -8,6 +8,7 @@ from enum import Enum
 
 
 class Command(Enum):
+    CONFIRM = "confirm"  # the operator's go for take-off (second step of the two-step arm)
     HOLD = "hold"  # freeze the plan: hover, keep the bar
     RESUME = "resume"
     LAND = "land"  # controlled landing: lower the bar, then the vehicles

@@ -59,6 +59,8 @@ class FlightSnapshot:
     vehicles: tuple[VehicleSnapshot, VehicleSnapshot]
     events: tuple[tuple[float, str, str], ...]  # newest first: (t, kind, text)
     done: bool
+    awaiting_confirmation: bool = False  # preflight passed; CONFIRM starts the flight
+    armed_any: bool = False  # at least one vehicle armed (quitting the dashboard is refused)
 
     def as_json(self) -> dict[str, Any]:
         from flightapp.log.flightlog import to_jsonable

@@ -23,7 +23,9 @@ pytestmark = pytest.mark.sitl
 PYM = ["vehicles[0].link.backend=pymavlink", "plan.steps[0].goto.duration=60.0"]
 
 
-def _run(client, speed: float = math.inf, tmp: Path | None = None) -> tuple[FlightSummary, object]:  # type: ignore[no-untyped-def]
+def _run(
+    client, speed: float = math.inf, tmp: Path | None = None, confirm_via_inbox: bool = False
+) -> tuple[FlightSummary, object]:  # type: ignore[no-untyped-def]
     """Fly the hover mission on lockstep time with `client(socket_path)` running beside it."""
     # Unix socket paths are limited to ~108 bytes: pytest's tmp paths can be longer
     sock = Path(tempfile.mkdtemp(prefix="fa-")) / "ctl.sock"
@@ -33,7 +35,12 @@ def _run(client, speed: float = math.inf, tmp: Path | None = None) -> tuple[Flig
         speed=speed,
         auto_ports=True,
         log_dir=tmp or Path("/tmp"),
-        runtime=RuntimeOptions(assume_yes=True, max_duration_s=300, control_socket=sock),
+        runtime=RuntimeOptions(
+            assume_yes=not confirm_via_inbox,
+            confirm_via_inbox=confirm_via_inbox,
+            max_duration_s=300,
+            control_socket=sock,
+        ),
         install_signal_handlers=False,
     )
 
@@ -145,3 +152,31 @@ def test_flightapp_abort_from_another_terminal(tmp_path: Path) -> None:
     assert s.aborted
     assert s.abort_reason == "operator abort (from ipc abort)"
     assert [e.text for e in s.events][-1] == "both vehicles disarmed"
+
+
+def test_take_off_waits_for_the_operators_confirmation(tmp_path: Path) -> None:
+    """The dashboard's two-step arm: preflight passes, nothing arms until an operator confirms."""
+
+    async def client(sock: Path) -> dict[str, object]:
+        clock = LoopClock()
+        for _ in range(200):
+            snap = await _snapshot(sock)
+            if snap["awaiting_confirmation"]:
+                break
+            await clock.sleep(0.2)
+        await clock.sleep(30.0)  # the operator takes their time: still nothing armed
+        waiting = await _snapshot(sock)
+        refused = await send_command(sock, "confirm", role="monitor")
+        ok = await send_command(sock, "confirm")
+        await _until_phase(sock, "plan")
+        await send_command(sock, "abort")
+        return {"waiting": waiting, "refused": refused, "ok": ok}
+
+    s, res = _run(client, tmp=tmp_path, confirm_via_inbox=True)
+    assert isinstance(res, dict)
+    assert res["waiting"]["awaiting_confirmation"] is True
+    assert res["waiting"]["armed_any"] is False
+    assert res["refused"]["accepted"] is False  # a read-only monitor cannot start a flight
+    assert res["ok"]["accepted"] is True
+    texts = [e.text for e in s.events]
+    assert texts.index("take-off confirmed by the operator") < texts.index("both vehicles armed")

@@ -9,4 +9,4 @@ plan:
     - land
 
 safety:
-  geofence: {min: [-2.0, -2.0, 0.0], max: [2.0, 2.0, 2.5]}
+  geofence: {min: [-2.5, -2.5, 0.0], max: [2.5, 2.5, 3.5]}  # bar and vehicles (1 m + 1.45 m cable)

@@ -53,7 +53,7 @@ def pytest_asyncio_loop_factories(
     slows a test down instead of making it miss deadlines (a ScaledClock at 4x turned a stall of the
     shared 2-core CI machine into a failed climb). Others get the default loop."""
     if item.get_closest_marker("lockstep") is None:
-        return None
+        return {"default": asyncio.new_event_loop}  # None is rejected by pytest-asyncio 1.5
     from flightapp.sim.lockstep import LockstepEventLoop
 
     return {"lockstep": LockstepEventLoop}

@@ -106,16 +106,30 @@ class AutopilotLink(Strict):
     @model_validator(mode="after")
     def _url_matches_backend(self) -> AutopilotLink:
         if self.backend == "mavsdk" and not _MAVSDK_URL.match(self.url):
-            _raise([(("url",), f"{self.url!r} is not a MAVSDK connection url "
-                     "(e.g. udpin://0.0.0.0:14540, tcpout://127.0.0.1:5760, serial:///dev/ttyACM0:57600)")])
+            _raise(
+                [
+                    (
+                        ("url",),
+                        f"{self.url!r} is not a MAVSDK connection url "
+                        "(e.g. udpin://0.0.0.0:14540, tcpout://127.0.0.1:5760, serial:///dev/ttyACM0:57600)",
+                    )
+                ]
+            )
         if self.backend == "pymavlink":
             from flightapp.mavlink.url import parse_udp_url
 
             try:
                 parse_udp_url(self.url)
             except ValueError as exc:
-                _raise([(("url",), f"{exc} (the pymavlink backend speaks UDP: udpin://0.0.0.0:14550 or "
-                         "udpout://192.168.1.10:14555)")])
+                _raise(
+                    [
+                        (
+                            ("url",),
+                            f"{exc} (the pymavlink backend speaks UDP: udpin://0.0.0.0:14550 or "
+                            "udpout://192.168.1.10:14555)",
+                        )
+                    ]
+                )
         return self
 
 
@@ -175,7 +189,9 @@ class BarConfig(Strict):
     @model_validator(mode="after")
     def _inertia_xor_geometry(self) -> BarConfig:
         if (self.inertia is None) == (self.geometry is None):
-            _raise([((), "give exactly one of 'inertia' (kg m^2) or 'geometry' (rod + point masses)")])
+            _raise(
+                [((), "give exactly one of 'inertia' (kg m^2) or 'geometry' (rod + point masses)")]
+            )
         geo = self.geometry
         if geo is None:
             return self
@@ -183,23 +199,39 @@ class BarConfig(Strict):
         half = self.length / 2
         for k, pm in enumerate(geo.point_masses):
             if abs(pm.position) > half + 1e-12:
-                issues.append(((("geometry", "point_masses", k, "position")),
-                               f"{_fmt(pm.position)} m is off the bar (|position| <= length/2 = {_fmt(half)} m)"))
+                issues.append(
+                    (
+                        (("geometry", "point_masses", k, "position")),
+                        f"{_fmt(pm.position)} m is off the bar (|position| <= length/2 = {_fmt(half)} m)",
+                    )
+                )
         points = sum(pm.mass for pm in geo.point_masses)
         rod = self.mass - points if geo.rod_mass is None else geo.rod_mass
         if geo.rod_mass is None and rod < -1e-9:
-            issues.append((("geometry", "point_masses"),
-                           f"the point masses ({_fmt(points)} kg) weigh more than the bar ({_fmt(self.mass)} kg)"))
+            issues.append(
+                (
+                    ("geometry", "point_masses"),
+                    f"the point masses ({_fmt(points)} kg) weigh more than the bar ({_fmt(self.mass)} kg)",
+                )
+            )
         if geo.rod_mass is not None and abs(rod + points - self.mass) > 1e-6 * max(1.0, self.mass):
-            issues.append((("geometry", "rod_mass"),
-                           f"rod {_fmt(rod)} kg + point masses {_fmt(points)} kg = {_fmt(rod + points)} kg "
-                           f"differs from bar.mass = {_fmt(self.mass)} kg"))
+            issues.append(
+                (
+                    ("geometry", "rod_mass"),
+                    f"rod {_fmt(rod)} kg + point masses {_fmt(points)} kg = {_fmt(rod + points)} kg "
+                    f"differs from bar.mass = {_fmt(self.mass)} kg",
+                )
+            )
         moment = sum(pm.mass * pm.position for pm in geo.point_masses)
         if abs(moment) > 1e-3 * self.mass:
-            issues.append((("geometry", "point_masses"),
-                           f"the point masses move the centre of mass {_fmt(moment / self.mass)} m off the "
-                           "rod's centre; positions and attachment points are measured from the centre "
-                           "of mass, so the geometry must balance (within 1 mm)"))
+            issues.append(
+                (
+                    ("geometry", "point_masses"),
+                    f"the point masses move the centre of mass {_fmt(moment / self.mass)} m off the "
+                    "rod's centre; positions and attachment points are measured from the centre "
+                    "of mass, so the geometry must balance (within 1 mm)",
+                )
+            )
         _raise(issues)
         return self
 
@@ -211,7 +243,9 @@ class BarConfig(Strict):
         geo = self.geometry
         points = sum(pm.mass for pm in geo.point_masses)
         rod = self.mass - points if geo.rod_mass is None else geo.rod_mass
-        return rod * self.length**2 / 12.0 + sum(pm.mass * pm.position**2 for pm in geo.point_masses)
+        return rod * self.length**2 / 12.0 + sum(
+            pm.mass * pm.position**2 for pm in geo.point_masses
+        )
 
 
 # ------------------------------------------------------------------------------------------ gains
@@ -247,7 +281,14 @@ class GainsConfig(Strict):
     @model_validator(mode="after")
     def _one_kind(self) -> GainsConfig:
         if (self.base is None) == (self.per_vehicle is None):
-            _raise([((), "give exactly one of 'base' (designed per vehicle) or 'per_vehicle' (explicit)")])
+            _raise(
+                [
+                    (
+                        (),
+                        "give exactly one of 'base' (designed per vehicle) or 'per_vehicle' (explicit)",
+                    )
+                ]
+            )
         return self
 
 
@@ -271,7 +312,9 @@ def _m_hat(value: Any) -> float | str:
     if isinstance(value, str):
         if value in ("known", "unknown"):
             return value
-        raise ValueError(f"must be a mass in kg, 'known' (= bar.mass) or 'unknown' (= 0), got {value!r}")
+        raise ValueError(
+            f"must be a mass in kg, 'known' (= bar.mass) or 'unknown' (= 0), got {value!r}"
+        )
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(f"must be a mass in kg, 'known' or 'unknown', got {value!r}")
     if not math.isfinite(value) or value < 0:
@@ -293,7 +336,9 @@ class GotoStep(Strict):
     at: NonNegative | None = Field(None, description="start time, from the plan's start [s]")
     duration: Positive | None = Field(None, description="how long the step lasts [s]")
     transition: Literal["step", "minjerk"] = "step"
-    transition_time: Positive | None = Field(None, description="minjerk only: time to reach the pose [s]")
+    transition_time: Positive | None = Field(
+        None, description="minjerk only: time to reach the pose [s]"
+    )
 
     @model_validator(mode="after")
     def _transition(self) -> GotoStep:
@@ -397,8 +442,18 @@ class Plan(Strict):
             if step.goto is not None:
                 pos, yaw = step.goto.position, step.goto.yaw_deg
                 trans, ttime = step.goto.transition, step.goto.transition_time or 0.0
-            out.append(TimedStep(index=k, kind=step.kind, start=s, end=ends[k], target=pos,
-                                 yaw_deg=yaw, transition=trans, transition_time=ttime))
+            out.append(
+                TimedStep(
+                    index=k,
+                    kind=step.kind,
+                    start=s,
+                    end=ends[k],
+                    target=pos,
+                    yaw_deg=yaw,
+                    transition=trans,
+                    transition_time=ttime,
+                )
+            )
         return tuple(out)
 
 
@@ -442,46 +497,123 @@ def _timeline_issues(steps: list[PlanStep]) -> list[tuple[Loc, str]]:
         at = step.timing.at
         loc: Loc = (k, step.kind)
         if starts[k] is None:
-            issues.append((loc, f"start time undefined: give it 'at', or give step {k - 1} a 'duration'"))
+            issues.append(
+                (loc, f"start time undefined: give it 'at', or give step {k - 1} a 'duration'")
+            )
             continue
         if k == 0 or at is None:
             continue
         prev_start, prev_end = starts[k - 1], ends[k - 1]
         prev_has_duration = getattr(steps[k - 1].timing, "duration", None) is not None
         if prev_start is not None and at <= prev_start:
-            issues.append(((*loc, "at"), f"{_fmt(at)} s is not after step {k - 1}'s start ({_fmt(prev_start)} s)"))
+            issues.append(
+                (
+                    (*loc, "at"),
+                    f"{_fmt(at)} s is not after step {k - 1}'s start ({_fmt(prev_start)} s)",
+                )
+            )
         elif prev_has_duration and prev_end is not None and at < prev_end - 1e-9:
-            issues.append(((*loc, "at"), f"{_fmt(at)} s is before step {k - 1} ends ({_fmt(prev_end)} s)"))
+            issues.append(
+                ((*loc, "at"), f"{_fmt(at)} s is before step {k - 1} ends ({_fmt(prev_end)} s)")
+            )
     for k, step in enumerate(steps):
         g = step.goto
         s, e = starts[k], ends[k]
-        if g is not None and g.transition_time is not None and s is not None and e is not None \
-                and g.transition_time > e - s + 1e-9:
-            issues.append(((k, "goto", "transition_time"),
-                           f"{_fmt(g.transition_time)} s is longer than the step ({_fmt(e - s)} s)"))
+        if (
+            g is not None
+            and g.transition_time is not None
+            and s is not None
+            and e is not None
+            and g.transition_time > e - s + 1e-9
+        ):
+            issues.append(
+                (
+                    (k, "goto", "transition_time"),
+                    f"{_fmt(g.transition_time)} s is longer than the step ({_fmt(e - s)} s)",
+                )
+            )
     return issues
 
 
 # -------------------------------------------------------------------- mocap / safety / sim (minimal)
 
 
+_AXIS_NAME = r"^[+-]?[xyzXYZ]$"
+AxisName = Annotated[str, Field(strict=True, pattern=_AXIS_NAME)]
+PortNumber = Annotated[int, Field(strict=True, ge=1, le=65535)]
+MOCAP_TRANSPORTS: dict[str, tuple[str, ...]] = {
+    "qualisys": ("tcp", "udp"),
+    "optitrack": ("multicast", "unicast"),
+    "vicon": ("udp",),
+    "sim": ("udp",),
+}
+
+
 class MocapConfig(Strict):
-    """Motion capture source (provisional: the mocap issue grows this section)."""
+    """Motion capture source: which system, how it is reached, its frame convention (docs/mocap.md)."""
 
     system: Literal["qualisys", "vicon", "optitrack", "sim"]
-    host: NonEmptyText | None = None
+    host: NonEmptyText | None = Field(
+        None,
+        description="the mocap server (QTM / Motive host); required to fly with qualisys, optitrack",
+    )
     rate_hz: Positive = 100.0
     bar_body: NonEmptyText = "bar"
     vehicle_bodies: dict[str, NonEmptyText] = Field(
-        default_factory=dict, description="vehicle id -> rigid-body name (default: the id)"
+        default_factory=dict,
+        description="vehicle id -> rigid-body name (default: the id); '#N' = NatNet rigid-body id N",
     )
     listen: NonEmptyText = Field("0.0.0.0", description="address the mocap receiver binds")
-    port: Annotated[int, Field(strict=True, ge=1, le=65535)] = Field(
-        5005, description="UDP port the mocap stream arrives on"
+    port: PortNumber = Field(
+        5005,
+        description="UDP port the mocap stream arrives on (default per system: sim/qualisys-udp 5005, "
+        "vicon 51001, optitrack multicast 1511)",
     )
     allow_from: list[NonEmptyText] | None = Field(
         None, description="source addresses accepted (None: any); others are dropped and counted"
     )
+    transport: Literal["tcp", "udp", "multicast", "unicast"] | None = Field(
+        None, description="qualisys: tcp (default) | udp; optitrack: multicast (default) | unicast"
+    )
+    server_port: PortNumber | None = Field(
+        None, description="the server's port: QTM RT 22223, Motive command port 1510 (defaults)"
+    )
+    multicast_group: NonEmptyText | None = Field(
+        None, description="optitrack multicast group (default 239.255.42.99)"
+    )
+    natnet_version: Annotated[str, Field(strict=True, pattern=r"^[34]\.[01]$")] | None = Field(
+        None,
+        description="NatNet version if the server info never arrives (default: from the server)",
+    )
+    axes: tuple[AxisName, AxisName, AxisName] | None = Field(
+        None,
+        description="world (E, N, U) axes from the source's: e.g. [x, -z, y] for y-up; default per "
+        "system (qualisys, vicon: [x, y, z]; optitrack: [x, -z, y])",
+    )
+    unit: Literal["m", "mm"] | None = Field(
+        None,
+        description="the source's length unit (default per system: qualisys, vicon mm; optitrack m)",
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> MocapConfig:
+        issues: list[tuple[tuple[str | int, ...], str]] = []
+        if self.transport is not None and self.transport not in MOCAP_TRANSPORTS[self.system]:
+            issues.append(
+                (
+                    ("transport",),
+                    f"{self.system} supports {', '.join(MOCAP_TRANSPORTS[self.system])}",
+                )
+            )
+        if self.axes is not None:
+            keys = [a.lstrip("+-").lower() for a in self.axes]
+            if sorted(keys) != ["x", "y", "z"]:
+                issues.append((("axes",), "each of x, y, z exactly once (optionally signed)"))
+        if self.system == "sim" and (self.axes is not None or self.unit is not None):
+            issues.append((("axes",), "the sim system declares its convention on the wire"))
+        if issues:
+            _raise(issues)
+        return self
 
 
 class Geofence(Strict):
@@ -502,11 +634,33 @@ class Geofence(Strict):
 
 
 class SafetyConfig(Strict):
-    """Flight limits (provisional: the safety issue grows this section)."""
+    """Flight limits: the supervisor's thresholds (flightapp/safety/supervisor.py, docs/safety.md)."""
 
-    geofence: Geofence | None = Field(None, description="the bar's reference must stay inside")
-    max_tilt_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, lt=90)] = 35.0
+    geofence: Geofence | None = Field(
+        None, description="the plan's poses, the bar and the vehicles must stay inside"
+    )
+    max_tilt_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, lt=90)] = Field(
+        35.0, description="vehicle tilt limit of the attitude setpoints [deg]"
+    )
     max_speed: Positive | None = Field(None, description="[m/s]")
+    tension_min_n: Positive | None = Field(
+        None, description="[N]; default 30% of the smaller static tension"
+    )
+    tension_max_n: Positive | None = Field(
+        None, description="[N]; default 250% of the larger static tension"
+    )
+    max_bar_tilt_deg: Positive = Field(25.0, description="bar pitch above this: hold [deg]")
+    max_position_error_m: Positive = Field(0.75, description="bar error above this: hold [m]")
+    land_position_error_m: Positive = Field(1.5, description="bar error above this: land [m]")
+    mocap_lost_s: Positive = Field(
+        0.25, description="a body older than this: the autopilots land [s]"
+    )
+    link_lost_s: Positive = Field(
+        1.5, description="no HEARTBEAT for this long: the autopilots land [s]"
+    )
+    battery_land_pct: Annotated[int, Field(strict=True, ge=0, le=100)] = Field(
+        15, description="battery below this: land [%]"
+    )
 
 
 class SimDisturbance(Strict):
@@ -538,7 +692,14 @@ FaultKind = Literal[
     "mocap_delay",  # mocap: the body's pose is `delay` seconds old
     "cable_break",  # physics: the vehicle's cable breaks
 ]
-_VEHICLE_FAULTS = ("drop_link", "refuse_arming", "reject_offboard", "pilot_takeover", "reboot", "cable_break")
+_VEHICLE_FAULTS = (
+    "drop_link",
+    "refuse_arming",
+    "reject_offboard",
+    "pilot_takeover",
+    "reboot",
+    "cable_break",
+)
 
 
 class SimFault(Strict):
@@ -605,10 +766,20 @@ class SystemConfig(Strict):
             issues.append(((1, "id"), f"duplicate vehicle id {vs[1].id!r}"))
         d1, d2 = vs[0].d, vs[1].d
         if d1 == d2:
-            issues.append(((1, "d"), f"equals vehicles[0].d = {_fmt(d1)} m: the attachment points must differ"))
+            issues.append(
+                (
+                    (1, "d"),
+                    f"equals vehicles[0].d = {_fmt(d1)} m: the attachment points must differ",
+                )
+            )
         elif d1 * d2 >= 0:
-            issues.append(((1, "d"), f"d1 = {_fmt(d1)} m and d2 = {_fmt(d2)} m: the centre of mass must lie "
-                           "strictly between the attachment points (else a cable is slack at hover)"))
+            issues.append(
+                (
+                    (1, "d"),
+                    f"d1 = {_fmt(d1)} m and d2 = {_fmt(d2)} m: the centre of mass must lie "
+                    "strictly between the attachment points (else a cable is slack at hover)",
+                )
+            )
         bar: BarConfig | None = info.data.get("bar")
         if bar is not None:
             for i, v in enumerate(vs):
@@ -620,13 +791,21 @@ class SystemConfig(Strict):
                 dj = vs[1 - i].d
                 hover = (v.mass + bar.mass * dj / (dj - v.d)) * g
                 if v.thrust.max_thrust_n <= hover:
-                    issues.append(((i, "thrust", "max_thrust_n"),
-                                   f"{_fmt(v.thrust.max_thrust_n)} N does not exceed the hover thrust "
-                                   f"{_fmt(hover)} N (vehicle plus its share of the bar)"))
+                    issues.append(
+                        (
+                            (i, "thrust", "max_thrust_n"),
+                            f"{_fmt(v.thrust.max_thrust_n)} N does not exceed the hover thrust "
+                            f"{_fmt(hover)} N (vehicle plus its share of the bar)",
+                        )
+                    )
         a, b = vs[0].link, vs[1].link
         if a.url == b.url and a.system_id == b.system_id:
-            issues.append(((1, "link", "system_id"),
-                           f"both vehicles are system {a.system_id} on {a.url!r}: give them distinct system ids"))
+            issues.append(
+                (
+                    (1, "link", "system_id"),
+                    f"both vehicles are system {a.system_id} on {a.url!r}: give them distinct system ids",
+                )
+            )
         _raise(issues)
         return vs
 
@@ -640,7 +819,9 @@ class SystemConfig(Strict):
         issues: list[tuple[Loc, str]] = []
         for key in gains.per_vehicle:
             if key not in ids:
-                issues.append((("per_vehicle", key), f"no vehicle with id {key!r} (ids: {', '.join(ids)})"))
+                issues.append(
+                    (("per_vehicle", key), f"no vehicle with id {key!r} (ids: {', '.join(ids)})")
+                )
         for vid in ids:
             if vid not in gains.per_vehicle:
                 issues.append((("per_vehicle",), f"missing the gains of vehicle {vid!r}"))
@@ -654,8 +835,12 @@ class SystemConfig(Strict):
         return self.vehicles[0].id, self.vehicles[1].id
 
     def system_params(self) -> SystemParams:
-        v = tuple(VehicleParams(mass=x.mass, cable_length=x.cable_length, d=x.d) for x in self.vehicles)
-        return SystemParams(m=self.bar.mass, J=self.bar.moment_of_inertia(), vehicles=(v[0], v[1]), g=self.g)
+        v = tuple(
+            VehicleParams(mass=x.mass, cable_length=x.cable_length, d=x.d) for x in self.vehicles
+        )
+        return SystemParams(
+            m=self.bar.mass, J=self.bar.moment_of_inertia(), vehicles=(v[0], v[1]), g=self.g
+        )
 
     def m_hat_value(self) -> float:
         if self.m_hat == "known":
@@ -687,9 +872,29 @@ class MissionConfig(SystemConfig):
         if plan is None or safety is None or safety.geofence is None:
             return plan
         issues: list[tuple[Loc, str]] = []
+        vs: list[VehicleConfig] | None = info.data.get("vehicles")
         for k, step in enumerate(plan.steps):
-            if step.goto is not None and not safety.geofence.contains(step.goto.position):
+            if step.goto is None:
+                continue
+            if not safety.geofence.contains(step.goto.position):
                 issues.append((("steps", k, "goto", "position"), "outside safety.geofence"))
+                continue
+            # the vehicles hover above the attachments: they must fit inside the fence too
+            px, py, pz = step.goto.position
+            c, sn = (
+                math.cos(math.radians(step.goto.yaw_deg)),
+                math.sin(math.radians(step.goto.yaw_deg)),
+            )
+            for v in vs or []:
+                pv = (px + v.d * c, py + v.d * sn, pz + v.cable_length)
+                if not safety.geofence.contains(pv):
+                    issues.append(
+                        (
+                            ("steps", k, "goto", "position"),
+                            f"vehicle {v.id} would hover at ({pv[0]:.2f}, {pv[1]:.2f}, {pv[2]:.2f}) m, "
+                            "outside safety.geofence",
+                        )
+                    )
         _raise(issues)
         return plan
 
@@ -703,10 +908,14 @@ class MissionConfig(SystemConfig):
         bad: list[tuple[Loc, str]] = []
         for k, d in enumerate(sim.disturbances):
             if d.body != "bar" and d.body not in ids:
-                bad.append((("disturbances", k, "body"), f"no body {d.body!r} (bar, {', '.join(ids)})"))
+                bad.append(
+                    (("disturbances", k, "body"), f"no body {d.body!r} (bar, {', '.join(ids)})")
+                )
         for k, f in enumerate(sim.faults):
             if f.target != "bar" and f.target not in ids:
-                bad.append((("faults", k, "target"), f"no vehicle {f.target!r} (ids: {', '.join(ids)})"))
+                bad.append(
+                    (("faults", k, "target"), f"no vehicle {f.target!r} (ids: {', '.join(ids)})")
+                )
         _raise(bad)
         return sim
 

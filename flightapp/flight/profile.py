@@ -131,6 +131,10 @@ class MotionProfile:
             for vp in self.params.vehicles
         ]
 
+    def ground_height(self, i: int) -> float:
+        """Vehicle i's height when it stood on the ground before take-off [m] (its mocap origin)."""
+        return float(self._vehicle_ground[i][2])
+
     def landing_spots(self) -> list[FloatArray]:
         """Beside each end of the bar on the ground, `landing_spread` further out along the bar."""
         ref = self._last_ref

@@ -22,7 +22,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +46,7 @@ from flightapp.mocap.receiver import MocapObservation, MocapReceiver
 from flightapp.runtime.events import EventKind, FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
 from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot
+from flightapp.safety.supervisor import Limits, Observations, Response, Supervisor, VehicleObs
 
 log = logging.getLogger(__name__)
 
@@ -63,8 +64,6 @@ class RuntimeOptions:
     control_rate_hz: float | None = None  # None: run at the mocap rate
     connect_timeout_s: float = 15.0
     mocap_timeout_s: float = 5.0
-    mocap_stale_s: float = 0.25  # any body older than this in flight: the app can no longer control
-    link_lost_s: float = 1.5
     vision_rate_hz: float = 30.0
     land_timeout_s: float = 30.0
     max_duration_s: float | None = None  # hard cap on the whole flight (SITL tests)
@@ -168,6 +167,8 @@ class FlightRuntime:
         self.control_server: Any = None  # flightapp.runtime.ipc.ControlServer while serving
         self.awaiting_confirmation = False
         self._confirmed_event = asyncio.Event()
+        self._aborted_event = asyncio.Event()
+        self._write_in_flight: asyncio.Future[None] | None = None
         self._latencies: deque[float] = deque(maxlen=250)
         self._done = False
         T = M_static_tensions(self.params)
@@ -178,6 +179,26 @@ class FlightRuntime:
             float(lo) if lo is not None else 0.3 * min(T),
             float(hi) if hi is not None else 2.5 * max(T),
         )
+        fence = safety_cfg.geofence if safety_cfg is not None else None
+        lim = Limits(
+            tension_min_n=self.tension_limits[0],
+            tension_max_n=self.tension_limits[1],
+            geofence_min=(fence.min[0], fence.min[1], fence.min[2]) if fence is not None else None,
+            geofence_max=(fence.max[0], fence.max[1], fence.max[2]) if fence is not None else None,
+        )
+        if safety_cfg is not None:
+            lim = replace(
+                lim,
+                max_bar_tilt_deg=safety_cfg.max_bar_tilt_deg,
+                max_position_error_m=safety_cfg.max_position_error_m,
+                land_position_error_m=safety_cfg.land_position_error_m,
+                mocap_lost_s=safety_cfg.mocap_lost_s,
+                link_lost_s=safety_cfg.link_lost_s,
+                battery_land_pct=safety_cfg.battery_land_pct,
+            )
+        self.supervisor = Supervisor(lim)
+        self._t_last_cycle: float | None = None
+        self._warned: set[str] = set()
         self._frame_times: deque[float] = deque(maxlen=101)
 
     # -- events and records ---------------------------------------------------------------
@@ -283,11 +304,7 @@ class FlightRuntime:
         assert est is not None  # preflight saw every body
         self.profile.begin_takeoff(self.clock.now(), est)
         # the control loop flies the profile; the sequencer watches for its end or an abort
-        deadline = None if self.opt.max_duration_s is None else self._t0 + self.opt.max_duration_s
         while not self.state.aborted and self.profile.phase is not Phase.LANDED:
-            if deadline is not None and self.clock.now() > deadline:
-                self._abort(f"flight exceeded {self.opt.max_duration_s:g} s")
-                break
             self._watch()
             await self.clock.sleep(0.05)
         await self._safe_end()
@@ -386,10 +403,16 @@ class FlightRuntime:
         if self.opt.confirm_via_inbox:
             self.awaiting_confirmation = True
             self.event(EventKind.INFO, "preflight passed: waiting for the operator's confirmation")
+            confirmed = asyncio.ensure_future(self._confirmed_event.wait())
+            aborted = asyncio.ensure_future(self._aborted_event.wait())
             try:
-                await self._confirmed_event.wait()
+                await asyncio.wait({confirmed, aborted}, return_when=asyncio.FIRST_COMPLETED)
             finally:
+                confirmed.cancel()
+                aborted.cancel()
                 self.awaiting_confirmation = False
+            if self.state.aborted:
+                return False
             self.event(EventKind.COMMAND, "take-off confirmed by the operator")
             return True
         ask = self.opt.confirm
@@ -409,37 +432,96 @@ class FlightRuntime:
 
     # -- in flight ---------------------------------------------------------------------------
     def _watch(self) -> None:
-        """Conditions under which the app can no longer fly the pair: hand over to the autopilots."""
-        now = self.clock.now()
-        est = self.state.last_est
-        if est is not None:
-            ages = [est.bar.age, est.vehicles[0].age, est.vehicles[1].age]
-            age = max(ages) + max(0.0, now - est.t)
-            if age > self.opt.mocap_stale_s:
-                self._abort(f"mocap lost ({age:.2f} s without a complete frame)")
-                return
-        for v in self.vehicles:
-            st = v.link.status()
-            if st.heartbeat_age(now) > self.opt.link_lost_s:
-                self._abort(f"{v.vid}: link lost ({st.heartbeat_age(now):.1f} s without HEARTBEAT)")
-                return
-            if (
-                self.state.flying
-                and v.attitude_mode_seen
-                and not st.in_attitude_mode
-                and st.connected
-            ):
-                self._abort(f"{v.vid}: autopilot left the attitude mode (now {st.mode_name})")
-                return
-            if self.state.flying and not st.armed and st.connected:
-                self._abort(f"{v.vid}: autopilot disarmed in flight")
-                return
+        """The supervisor's tick outside the control loop: what only shows when cycles stop."""
+        self._supervise(self.clock.now())
+
+    def _observations(self, now: float) -> Observations | None:
+        est, out = self.state.last_est, self.state.last_cycle
+        if est is None:
+            return None
+        phase = self.profile.phase
+        in_plan = phase is Phase.PLAN
+        n = est.n
+        vobs = []
+        for i, v in enumerate(self.vehicles):
+            ls = v.link.status()
+            sp = out.setpoints[i] if out is not None else None
+            sat = out.saturation[i].any if out is not None else False
+            vobs.append(
+                VehicleObs(
+                    link_age_s=ls.heartbeat_age(now),
+                    armed=ls.armed,
+                    in_attitude_mode=ls.in_attitude_mode,
+                    attitude_mode_seen=v.attitude_mode_seen,
+                    mocap_age_s=est.vehicles[i].age + (now - est.t),
+                    cable_length_m=out.cable_length_measured[i]
+                    if out is not None
+                    else self.params.vehicles[i].cable_length,
+                    cable_nominal_m=self.params.vehicles[i].cable_length,
+                    tension_n=float(out.tensions[i]) if (out is not None and in_plan) else None,
+                    saturated=bool(
+                        sat or (sp is not None and (sp.tilt_limited or sp.thrust_saturated))
+                    ),
+                    battery_pct=ls.battery_remaining,
+                    position=_t3(est.vehicles[i].position),
+                    height_m=float(est.vehicles[i].position[2]) - self.profile.ground_height(i),
+                )
+            )
+        return Observations(
+            t=now,
+            airborne=self.state.flying and phase is not Phase.LANDED,
+            bar_loaded=in_plan,
+            bar_mocap_age_s=est.bar.age + (now - est.t),
+            bar_position=_t3(est.bar.position),
+            bar_tilt_deg=math.degrees(math.asin(max(-1.0, min(1.0, float(n[2]))))),
+            bar_rate=float(np.linalg.norm(est.omega)),
+            position_error_m=float(np.linalg.norm(out.position_error))
+            if (out is not None and in_plan)
+            else None,
+            loop_gap_s=0.0 if self._t_last_cycle is None else now - self._t_last_cycle,
+            vehicles=(vobs[0], vobs[1]),
+            ids=(self.vehicles[0].vid, self.vehicles[1].vid),
+        )
+
+    def _supervise(self, now: float) -> None:
+        """Feed the supervisor and carry out its decision for the pair."""
+        if not self.state.flying or self.state.aborted:
+            return
+        deadline = None if self.opt.max_duration_s is None else self._t0 + self.opt.max_duration_s
+        if deadline is not None and now > deadline:
+            self._abort(f"flight exceeded {self.opt.max_duration_s:g} s")
+            return
+        obs = self._observations(now)
+        if obs is None:
+            return
+        d = self.supervisor.update(obs)
+        for name in d.active:
+            if name not in self._warned:
+                self._warned.add(name)
+                self.event(EventKind.FAULT, f"supervisor: {name} active")
+        self._warned &= set(d.active)
+        if not d.new:
+            return
+        detected = (
+            f" (detected {d.detected_at - self._t0:.2f} s)" if d.detected_at is not None else ""
+        )
+        if d.response == Response.AUTOLAND:
+            self._abort(f"{d.cause}")
+        elif d.response == Response.LAND:
+            self.event(EventKind.FAULT, f"supervisor LAND: {d.cause}{detected}")
+            self.profile.request_land(now, f"supervisor: {d.cause}")
+        elif d.response == Response.HOLD:
+            self.event(EventKind.FAULT, f"supervisor HOLD: {d.cause}{detected}")
+            self.profile.hold(now)
+        elif d.response == Response.WARN:
+            self.event(EventKind.FAULT, f"supervisor WARN: {d.cause}")
 
     def _abort(self, reason: str) -> None:
         if self.state.aborted:
             return
         self.state.aborted = True
         self.state.abort_reason = reason
+        self._aborted_event.set()
         self.event(EventKind.FAULT, f"abort: {reason}")
 
     async def _safe_end(self) -> None:
@@ -530,6 +612,8 @@ class FlightRuntime:
             v.last_sp = sp
         latency = self.clock.now() - obs.t_arrival
         self._latencies.append(latency)
+        self._t_last_cycle = t
+        self._supervise(t)
         rec = _control_record(t, self.profile.phase, obs, est, cmd, out, sps, latency)
         rec["plan_t"] = self.profile.plan_time(t)
         self.record("/control", rec)
@@ -574,7 +658,11 @@ class FlightRuntime:
             batch = [await self._log_q.get()]
             while not self._log_q.empty() and len(batch) < 500:
                 batch.append(self._log_q.get_nowait())
-            await asyncio.to_thread(self._write_batch, batch)
+            # shielded: a cancellation must not abandon a batch half written in its thread
+            self._write_in_flight = asyncio.ensure_future(
+                asyncio.to_thread(self._write_batch, batch)
+            )
+            await asyncio.shield(self._write_in_flight)
 
     def _write_batch(self, batch: list[tuple[str, float, Any]]) -> None:
         assert self.log is not None
@@ -584,6 +672,8 @@ class FlightRuntime:
     async def _drain_log(self) -> None:
         if self.log is None:
             return
+        if self._write_in_flight is not None:
+            await self._write_in_flight  # the logger's last batch, then the rest in order
         batch = []
         while not self._log_q.empty():
             batch.append(self._log_q.get_nowait())
@@ -603,6 +693,8 @@ class FlightRuntime:
             elif cmd.command is Command.HOLD:
                 self.profile.hold(now)
             elif cmd.command is Command.RESUME:
+                if self.supervisor.response == Response.HOLD:
+                    self.supervisor.operator_resume()
                 self.profile.resume(now)
             elif cmd.command is Command.LAND:
                 self.profile.request_land(now, f"operator: land (from {cmd.source})")

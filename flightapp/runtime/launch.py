@@ -144,8 +144,15 @@ async def fly(
         urls = (f"udpin://127.0.0.1:{api_ports[0]}", f"udpin://127.0.0.1:{api_ports[1]}")
     settings = link_settings(mission, urls, opts.backends)
     links = (make_link(settings[0], clock, tlogs[0]), make_link(settings[1], clock, tlogs[1]))
+    rt_opts = opts.runtime
+    if opts.control_socket and rt_opts.control_socket is None:
+        from dataclasses import replace
+
+        from flightapp.runtime.ipc import default_socket_path
+
+        rt_opts = replace(rt_opts, control_socket=default_socket_path(mission.name))
     runtime = FlightRuntime(
-        mission, clock, links, receiver, flight_log, opts.runtime, inbox, opts.timing
+        mission, clock, links, receiver, flight_log, rt_opts, inbox, opts.timing
     )
     loop = asyncio.get_running_loop()
     if opts.install_signal_handlers:

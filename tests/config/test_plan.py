@@ -110,9 +110,17 @@ def test_plan_errors(tmp_path: Path, steps: list[Any], path: str, reason: str) -
 
 
 def test_plan_outside_geofence(tmp_path: Path) -> None:
-    fence = {"geofence": {"min": [-1, -1, 0], "max": [1, 1, 2]}}
+    fence = {"geofence": {"min": [-2, -2, 0], "max": [2, 2, 3]}}
     issues = _plan_issues(tmp_path, [goto(0, 0, 1, 0, duration=1.0), goto(0, 3, 1, 0, duration=1.0)], fence)
     assert issues == {"plan.steps[1].goto.position": "outside safety.geofence"}
+
+
+def test_the_vehicles_above_the_plan_must_fit_in_the_geofence(tmp_path: Path) -> None:
+    """The bar at (0, 0, 1) fits a 2 m ceiling, the vehicle on the 1.45 m cable above it does not."""
+    fence = {"geofence": {"min": [-2, -2, 0], "max": [2, 2, 2.0]}}
+    issues = _plan_issues(tmp_path, [goto(0, 0, 1, 0, duration=1.0)], fence)
+    assert "vehicle" in issues["plan.steps[0].goto.position"]
+    assert "outside safety.geofence" in issues["plan.steps[0].goto.position"]
 
 
 def test_geofence_must_be_ordered(tmp_path: Path) -> None:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from flightapp.log.flightlog import read_log
 from tests.sitl.flights import MISSIONS, fly_sitl
 
 pytestmark = pytest.mark.sitl
@@ -31,6 +32,10 @@ def test_autopilot_refusing_to_arm_ends_with_both_disarmed(tmp_path: Path) -> No
     assert "tarot: arming refused" in s.abort_reason
     assert "Preflight Fail" in s.abort_reason  # the autopilot's own STATUSTEXT reaches the operator
     assert _texts(s)[-1] == "both vehicles disarmed"
+    # the flight log holds every event, up to the last (its tail was once lost to a cancelled write)
+    assert s.log is not None
+    logged = [r.data["text"] for r in read_log(Path(s.log), topics={"/event"})]
+    assert logged == _texts(s)
 
 
 def test_vehicle_that_does_not_answer_is_named_and_nothing_is_armed(tmp_path: Path) -> None:

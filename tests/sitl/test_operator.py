@@ -180,3 +180,19 @@ def test_take_off_waits_for_the_operators_confirmation(tmp_path: Path) -> None:
     assert res["ok"]["accepted"] is True
     texts = [e.text for e in s.events]
     assert texts.index("take-off confirmed by the operator") < texts.index("both vehicles armed")
+
+
+def test_abort_while_waiting_for_the_confirmation_ends_the_flight(tmp_path: Path) -> None:
+    async def client(sock: Path) -> dict[str, object]:
+        clock = LoopClock()
+        for _ in range(200):
+            if (await _snapshot(sock))["awaiting_confirmation"]:
+                break
+            await clock.sleep(0.2)
+        return await send_command(sock, "abort")
+
+    s, ack = _run(client, tmp=tmp_path, confirm_via_inbox=True)
+    assert isinstance(ack, dict)
+    assert ack["accepted"] is True
+    assert s.aborted
+    assert "both vehicles armed" not in [e.text for e in s.events]

@@ -97,7 +97,9 @@ def read_yaml(path: Path, shown: str) -> dict[str, Any]:
     if data is None:
         raise ConfigError([ConfigIssue(shown, "", "file is empty")])
     if not isinstance(data, dict):
-        raise ConfigError([ConfigIssue(shown, "", f"expected a mapping of sections, got a {type(data).__name__}")])
+        raise ConfigError(
+            [ConfigIssue(shown, "", f"expected a mapping of sections, got a {type(data).__name__}")]
+        )
     return data
 
 
@@ -180,7 +182,11 @@ def _issues_from_validation(
         loc: tuple[Segment, ...] = tuple(err["loc"])
         ctx = err.get("ctx") or {}
         sub = ctx.get("error")
-        pairs = [(loc + s, r) for s, r in sub.issues] if isinstance(sub, FieldIssues) else [(loc, _reason(err))]
+        pairs = (
+            [(loc + s, r) for s, r in sub.issues]
+            if isinstance(sub, FieldIssues)
+            else [(loc, _reason(err))]
+        )
         for full, reason in pairs:
             file = file_of.get(str(full[0]), default_file) if full else default_file
             for oloc, ov in overrides:
@@ -212,8 +218,11 @@ def _reason(err: ErrorDetails) -> str:
         return f"unsupported format_version {value!r}: this flightapp reads format_version {FORMAT_VERSION}"
     if typ == "missing":
         if loc and isinstance(loc[-1], int):
-            return "missing element (a position is [x, y, z])" if len(loc) > 1 and loc[-2] in (
-                "position", "min", "max") else "missing element"
+            return (
+                "missing element (a position is [x, y, z])"
+                if len(loc) > 1 and loc[-2] in ("position", "min", "max")
+                else "missing element"
+            )
         return "required field is missing"
     if typ == "extra_forbidden":
         fields = _fields_at(loc[:-1])
@@ -229,7 +238,9 @@ def _reason(err: ErrorDetails) -> str:
     if typ == "list_type":
         return f"expected a list, got {_show(value)}"
     if typ == "string_pattern_mismatch" and loc[-1:] == ("id",):
-        return f"must be a short name: a letter, then letters, digits, '_' or '-', got {_show(value)}"
+        return (
+            f"must be a short name: a letter, then letters, digits, '_' or '-', got {_show(value)}"
+        )
     if typ == "value_error":
         return msg.removeprefix("Value error, ")
     reason = msg.replace("Input should be", "must be", 1)
@@ -254,14 +265,20 @@ def _show(value: Any) -> str:
 
 
 def _merge_config(
-    doc: dict[str, Any], mission_path: Path, shown: str, issues: list[ConfigIssue], file_of: dict[str, str]
+    doc: dict[str, Any],
+    mission_path: Path,
+    shown: str,
+    issues: list[ConfigIssue],
+    file_of: dict[str, str],
 ) -> Path | None:
     """Resolve `config:` (relative to the mission file) into doc, in place; returns its path."""
     ref = doc.pop("config", None)
     if ref is None:
         return None
     if not isinstance(ref, str) or not ref:
-        issues.append(ConfigIssue(shown, "config", f"must be a path to a config file, got {_show(ref)}"))
+        issues.append(
+            ConfigIssue(shown, "config", f"must be a path to a config file, got {_show(ref)}")
+        )
         return None
     cpath = Path(os.path.normpath(ref if os.path.isabs(ref) else mission_path.parent / ref))
     cshown = _display(cpath)
@@ -269,7 +286,9 @@ def _merge_config(
         cdoc = read_yaml(cpath, cshown)
     except ConfigError as e:
         if e.issues[0].reason == "file not found":
-            issues.append(ConfigIssue(shown, "config", f"referenced config file not found: {cshown}"))
+            issues.append(
+                ConfigIssue(shown, "config", f"referenced config file not found: {cshown}")
+            )
         else:
             issues.extend(e.issues)
         return cpath
@@ -277,24 +296,43 @@ def _merge_config(
     if fv is None:
         issues.append(ConfigIssue(cshown, "format_version", "required field is missing"))
     elif type(fv) is not int or fv != FORMAT_VERSION:
-        issues.append(ConfigIssue(cshown, "format_version",
-                                  f"unsupported format_version {fv!r}: this flightapp reads format_version {FORMAT_VERSION}"))
+        issues.append(
+            ConfigIssue(
+                cshown,
+                "format_version",
+                f"unsupported format_version {fv!r}: this flightapp reads format_version {FORMAT_VERSION}",
+            )
+        )
     for key in cdoc:
         if key in _CONFIG_FILE_KEYS:
             continue
         if key in MISSION_ONLY_KEYS or key == "config":
-            issues.append(ConfigIssue(cshown, str(key), "not allowed in a config file (it belongs in the mission file)"))
+            issues.append(
+                ConfigIssue(
+                    cshown,
+                    str(key),
+                    "not allowed in a config file (it belongs in the mission file)",
+                )
+            )
         else:
             near = difflib.get_close_matches(str(key), _CONFIG_FILE_KEYS, n=1)
-            hint = f"did you mean {near[0]!r}?" if near else f"allowed: {', '.join(_CONFIG_FILE_KEYS)}"
+            hint = (
+                f"did you mean {near[0]!r}?" if near else f"allowed: {', '.join(_CONFIG_FILE_KEYS)}"
+            )
             issues.append(ConfigIssue(cshown, str(key), f"unknown key ({hint})"))
     for key in SYSTEM_KEYS:
         file_of[key] = cshown
         if key not in cdoc:
             continue
         if key in doc:
-            issues.append(ConfigIssue(shown, key, f"given both here and in the referenced config {cshown}: "
-                                      "keep one (or override a field with --set)"))
+            issues.append(
+                ConfigIssue(
+                    shown,
+                    key,
+                    f"given both here and in the referenced config {cshown}: "
+                    "keep one (or override a field with --set)",
+                )
+            )
             continue
         doc[key] = cdoc[key]
     return cpath
@@ -304,7 +342,11 @@ def _context(doc: dict[str, Any]) -> dict[str, float]:
     """Raw values that per-field checks may use before the whole document validates."""
     bar = doc.get("bar")
     length = bar.get("length") if isinstance(bar, dict) else None
-    ok = isinstance(length, int | float) and not isinstance(length, bool) and 0 < length < float("inf")
+    ok = (
+        isinstance(length, int | float)
+        and not isinstance(length, bool)
+        and 0 < length < float("inf")
+    )
     return {"bar_length": float(length)} if ok else {}  # type: ignore[arg-type]
 
 
@@ -354,5 +396,3 @@ def load_mission(path: str | Path, overrides: Sequence[str | Override] = ()) -> 
     if issues:
         raise ConfigError(issues)
     return Mission(config=cfg, path=mission_path, config_path=config_path, overrides=tuple(parsed))
-
-

@@ -77,12 +77,16 @@ def parse_override(text: str) -> Override:
     try:
         path = parse_path(path_text)
     except ValueError as e:
-        raise OverrideError(ConfigIssue(SET_FILE, path_text, f"{e} (paths look like vehicles[0].mass)")) from None
+        raise OverrideError(
+            ConfigIssue(SET_FILE, path_text, f"{e} (paths look like vehicles[0].mass)")
+        ) from None
     try:
         value = yaml.safe_load(value_text)
     except yaml.YAMLError as e:
         msg = str(e).replace("\n", " ")
-        raise OverrideError(ConfigIssue(SET_FILE, path_text, f"value {value_text!r} is not YAML: {msg}")) from None
+        raise OverrideError(
+            ConfigIssue(SET_FILE, path_text, f"value {value_text!r} is not YAML: {msg}")
+        ) from None
     return Override(text=text, path=path, value=value)
 
 
@@ -107,7 +111,11 @@ def unwrap_type(tp: Any) -> Any:
 
 
 def _is_structured(tp: Any) -> bool:
-    return (isinstance(tp, type) and issubclass(tp, BaseModel)) or get_origin(tp) in (list, dict, tuple)
+    return (isinstance(tp, type) and issubclass(tp, BaseModel)) or get_origin(tp) in (
+        list,
+        dict,
+        tuple,
+    )
 
 
 def child_type(tp: Any, seg: Segment) -> Any:
@@ -145,7 +153,9 @@ def _fail(ov: Override, here: str, reason: str) -> OverrideError:
     return OverrideError(ConfigIssue(SET_FILE, ov.path_text, text))
 
 
-def apply_override(doc: dict[str, Any], ov: Override, schema: type[BaseModel]) -> tuple[Segment, ...]:
+def apply_override(
+    doc: dict[str, Any], ov: Override, schema: type[BaseModel]
+) -> tuple[Segment, ...]:
     """Set ov.value at ov.path in doc (in place); returns the resolved location (ids -> indices).
 
     Raises OverrideError naming the path when it names no field of `schema` or cannot be followed.
@@ -170,7 +180,11 @@ def apply_override(doc: dict[str, Any], ov: Override, schema: type[BaseModel]) -
             else:
                 if node.get(seg) is None:
                     if isinstance(ov.path[i + 1], int):
-                        raise _fail(ov, here, f"{seg!r} is not set: give the whole list, e.g. {format_loc(tuple(resolved))}=[...]")
+                        raise _fail(
+                            ov,
+                            here,
+                            f"{seg!r} is not set: give the whole list, e.g. {format_loc(tuple(resolved))}=[...]",
+                        )
                     node[seg] = {}
                 node = node[seg]
         elif isinstance(node, list):

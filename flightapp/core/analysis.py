@@ -60,7 +60,9 @@ class MotionEigenvalues:
     longitudinal: list[complex]
     lateral: list[complex]
     vertical: list[complex]
-    coupled: bool  # True if the split is not exact (then the lists are the diagonal blocks' spectra)
+    coupled: (
+        bool  # True if the split is not exact (then the lists are the diagonal blocks' spectra)
+    )
     coupling: float  # |off-diagonal blocks| / |A| in the motion basis
 
 
@@ -220,7 +222,10 @@ def block_coefficients(params: SystemParams, b: BaseGains) -> dict[str, list[flo
     out: dict[str, list[float] | None] = {
         "x": gamma5_coefficients(lc.p1_x, lc.p2_x, lc.fp_x, kr, b.kp_x, b.kd_x),
         "delta": gamma3_coefficients(lc.f_delta, kr, b.kp_x, b.kd_x),
-        "y": None, "psi": None, "z": None, "theta": None,
+        "y": None,
+        "psi": None,
+        "z": None,
+        "theta": None,
     }
     if params.symmetric_attachment:
         out["y"] = gamma5_coefficients(_v(lc.p1_y), _v(lc.p2_y), _v(lc.fp_y), kr, b.kp_y, b.kd_y)
@@ -267,21 +272,39 @@ def conditions_and_thresholds(
             psi_kp = -(c + K * b.kp_psi) / ft
             conds += [
                 _cond("psi.kp", b.kp_y, psi_kp, True, "A_psi: kp_y > -(c + K kp_psi)/f~_p"),
-                _cond("psi.kp_psi", b.kp_psi, (ft * lc.f_delta - c) / K, False,
-                      "A_psi: p~2 > 0 <=> kp_psi < (f~_p f_delta - c)/K"),
+                _cond(
+                    "psi.kp_psi",
+                    b.kp_psi,
+                    (ft * lc.f_delta - c) / K,
+                    False,
+                    "A_psi: p~2 > 0 <=> kp_psi < (f~_p f_delta - c)/K",
+                ),
             ]
             kp_y_min = max(-fp_y * p1_y, psi_kp)
         else:
             a = psi_coefficients(lc, b)
             h = _hurwitz_minors(a)
-            conds.append(_cond("psi.routh", min(h), 0.0, True,
-                               "A_psi (C5): all coefficients and Hurwitz minors > 0 (min shown)"))
+            conds.append(
+                _cond(
+                    "psi.routh",
+                    min(h),
+                    0.0,
+                    True,
+                    "A_psi (C5): all coefficients and Hurwitz minors > 0 (min shown)",
+                )
+            )
         gmin = min(gamma_z, gamma_theta)
         conds += [
-            _cond("z.ki", b.ki_z, gamma_z * b.kp_z * b.kd_z, False,
-                  "A_z: ki_z < gamma_z kp_z kd_z"),
-            _cond("theta.ki", b.ki_z, gamma_theta * b.kp_z * b.kd_z, False,
-                  "A_theta: ki_z < gamma_theta kp_z kd_z"),
+            _cond(
+                "z.ki", b.ki_z, gamma_z * b.kp_z * b.kd_z, False, "A_z: ki_z < gamma_z kp_z kd_z"
+            ),
+            _cond(
+                "theta.ki",
+                b.ki_z,
+                gamma_theta * b.kp_z * b.kd_z,
+                False,
+                "A_theta: ki_z < gamma_theta kp_z kd_z",
+            ),
         ]
         ki_z_max = gmin * b.kp_z * b.kd_z
     return conds, Thresholds(kp_x_min, kp_y_min, ki_z_max, kr_min)
@@ -397,16 +420,21 @@ def analyze(
     if by_motion.coupled:
         notes.append(f"motion split not exact (coupling {by_motion.coupling:.2e}): motions coupled")
     coeffs = block_coefficients(params, b)
-    blocks = Blocks(**{k: (None if v is None else companion_eigenvalues(v))
-                       for k, v in coeffs.items()})
+    blocks = Blocks(
+        **{k: (None if v is None else companion_eigenvalues(v)) for k, v in coeffs.items()}
+    )
     conds, thr = conditions_and_thresholds(params, b)
     if not params.symmetric_attachment:
-        notes.append("d1 != -d2: lateral and vertical closed forms unavailable (Remark 5); the "
-                     "numeric eigenvalues stand alone")
+        notes.append(
+            "d1 != -d2: lateral and vertical closed forms unavailable (Remark 5); the "
+            "numeric eigenvalues stand alone"
+        )
     if not dec.satisfied:
-        notes.append(f"gains miss the decoupling relations (max relative residual "
-                     f"{dec.max_residual:.2e}): closed-form blocks do not describe this system; "
-                     "the numeric eigenvalues stand alone")
+        notes.append(
+            f"gains miss the decoupling relations (max relative residual "
+            f"{dec.max_residual:.2e}): closed-form blocks do not describe this system; "
+            "the numeric eigenvalues stand alone"
+        )
     elif thr.kp_y_min is None and params.symmetric_attachment:
         notes.append("kp_psi != k_r kd_psi: A_psi is a general C5 (not Gamma5), kp_y_min not given")
     return StabilityReport(

@@ -174,6 +174,14 @@ def check_decoupling(
 # kp_psi = k_r kd_psi so that A_psi is a Gamma5. Measured margin (largest Re of the 24): -0.185 1/s
 # with m_hat = 0 (tests/core/test_analysis.py::test_recommended_paper_gains).
 PAPER_RECOMMENDED_BASE = BaseGains(
-    k_r=6.0, kp_x=1.2, kd_x=1.6, kp_y=1.6, kd_y=2.0, kp_psi=0.6, kd_psi=0.1,
-    kp_z=2.0, kd_z=2.5, ki_z=0.5,
+    k_r=6.0,
+    kp_x=1.2,
+    kd_x=1.6,
+    kp_y=1.6,
+    kd_y=2.0,
+    kp_psi=0.6,
+    kd_psi=0.1,
+    kp_z=2.0,
+    kd_z=2.5,
+    ki_z=0.5,
 )

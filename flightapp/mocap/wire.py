@@ -63,7 +63,9 @@ class WireConvention:
 
     @property
     def flags(self) -> int:
-        return (FLAG_Y_UP if self.up is UpAxis.Y else 0) | (FLAG_MM if self.unit is LengthUnit.MM else 0)
+        return (FLAG_Y_UP if self.up is UpAxis.Y else 0) | (
+            FLAG_MM if self.unit is LengthUnit.MM else 0
+        )
 
     @staticmethod
     def from_flags(flags: int) -> WireConvention:
@@ -235,9 +237,7 @@ def decode_frame(data: bytes | bytearray | memoryview) -> MocapFrame:
     if n > MAX_BODIES:
         raise MocapDecodeError(DecodeErrorReason.TOO_MANY_BODIES, str(n))
     if len(buf) != HEADER_SIZE + n * BODY_SIZE:
-        raise MocapDecodeError(
-            DecodeErrorReason.BAD_LENGTH, f"{len(buf)} bytes for {n} bodies"
-        )
+        raise MocapDecodeError(DecodeErrorReason.BAD_LENGTH, f"{len(buf)} bytes for {n} bodies")
     conv = WireConvention.from_flags(flags)
     bodies: list[RigidBodyPose] = []
     seen: set[int] = set()

@@ -86,7 +86,10 @@ def check_json(
             "z": _pairs(b.z),
             "theta": _pairs(b.theta),
         },
-        "gains": {vid: {n: float(getattr(g, n)) for n in GAIN_NAMES} for vid, g in zip(ids, gains, strict=True)},
+        "gains": {
+            vid: {n: float(getattr(g, n)) for n in GAIN_NAMES}
+            for vid, g in zip(ids, gains, strict=True)
+        },
         "base_gains": None if base is None else {n: float(getattr(base, n)) for n in GAIN_NAMES},
         "thresholds": {
             "kp_x_min": _num(th.kp_x_min),
@@ -166,7 +169,9 @@ def render_check(
     params = mission.system_params()
     ids = mission.vehicle_ids
     src = str(mission.path) + (f" (system: {mission.config_path})" if mission.config_path else "")
-    console.print(Text.assemble(("flightapp check ", "bold"), (mission.name, "bold cyan"), f"  {src}"))
+    console.print(
+        Text.assemble(("flightapp check ", "bold"), (mission.name, "bold cyan"), f"  {src}")
+    )
 
     sysv = Table(title="System (SI)", title_justify="left", show_edge=False)
     sysv.add_column("")
@@ -176,12 +181,18 @@ def render_check(
     sysv.add_row("cable length [m]", *(_g(v.cable_length) for v in params.vehicles))
     sysv.add_row("attachment d [m]", *(_g(v.d) for v in params.vehicles))
     console.print(sysv)
-    console.print(f"bar: m = {_g(params.m)} kg, J = {_g(params.J)} kg m², m_hat = {_g(mission.m_hat())} kg, "
-                  f"g = {_g(params.g, 6)} m/s²;  xi* = ({_g(report.xi_star[0])}, {_g(report.xi_star[1])}) m s")
+    console.print(
+        f"bar: m = {_g(params.m)} kg, J = {_g(params.J)} kg m², m_hat = {_g(mission.m_hat())} kg, "
+        f"g = {_g(params.g, 6)} m/s²;  xi* = ({_g(report.xi_star[0])}, {_g(report.xi_star[1])}) m s"
+    )
 
     base = mission.base_gains()
-    gt = Table(title="Gains" + (" (per vehicle designed from base, eqs. 30/33/35)" if base else " (explicit)"),
-               title_justify="left", show_edge=False)
+    gt = Table(
+        title="Gains"
+        + (" (per vehicle designed from base, eqs. 30/33/35)" if base else " (explicit)"),
+        title_justify="left",
+        show_edge=False,
+    )
     gt.add_column("gain")
     gt.add_column("unit")
     if base is not None:
@@ -203,32 +214,51 @@ def render_check(
         + ("" if dec.applicable else "; lateral/vertical relations not applicable (d1 != -d2)")
     )
 
-    ct = Table(title="Conditions (section VI, closed forms on the base gains)", title_justify="left",
-               show_edge=False)
-    for col, just in (("", "left"), ("condition", "left"), ("value", "right"), ("limit", "right"),
-                      ("margin", "right"), ("", "left")):
+    ct = Table(
+        title="Conditions (section VI, closed forms on the base gains)",
+        title_justify="left",
+        show_edge=False,
+    )
+    for col, just in (
+        ("", "left"),
+        ("condition", "left"),
+        ("value", "right"),
+        ("limit", "right"),
+        ("margin", "right"),
+        ("", "left"),
+    ):
         ct.add_column(col, justify=just)  # type: ignore[arg-type]
     for c in report.conditions:
         mark = "[green]ok[/]" if c.satisfied else "[red]FAIL[/]"
         ct.add_row(c.name, c.text, _g(c.value), _g(c.limit), _g(c.margin), mark)
     console.print(ct)
     th = report.thresholds
-    console.print(f"thresholds: kp_x_min = {_g(th.kp_x_min)}, kp_y_min = {_g(th.kp_y_min)}, "
-                  f"ki_z_max = {_g(th.ki_z_max)}, kr_min = {_g(th.kr_min)}")
+    console.print(
+        f"thresholds: kp_x_min = {_g(th.kp_x_min)}, kp_y_min = {_g(th.kp_y_min)}, "
+        f"ki_z_max = {_g(th.ki_z_max)}, kr_min = {_g(th.kr_min)}"
+    )
 
     me = report.eigenvalues_by_motion
-    et = Table(title="Eigenvalues of the linearization (24, by motion) [1/s]", title_justify="left",
-               show_edge=False)
+    et = Table(
+        title="Eigenvalues of the linearization (24, by motion) [1/s]",
+        title_justify="left",
+        show_edge=False,
+    )
     et.add_column("motion")
     et.add_column("max Re", justify="right")
     et.add_column("eigenvalues (numeric)")
-    for label, eigs in (("longitudinal (x, delta)", me.longitudinal), ("lateral (y, psi)", me.lateral),
-                        ("vertical (z, theta)", me.vertical)):
+    for label, eigs in (
+        ("longitudinal (x, delta)", me.longitudinal),
+        ("lateral (y, psi)", me.lateral),
+        ("vertical (z, theta)", me.vertical),
+    ):
         et.add_row(label, _g(_worst(eigs), 3), format_eigenvalues(eigs))
     console.print(et)
     if me.coupled:
-        console.print(f"[yellow]motions coupled[/] (relative coupling {me.coupling:.1e}): "
-                      "the by-motion lists are the diagonal blocks' spectra")
+        console.print(
+            f"[yellow]motions coupled[/] (relative coupling {me.coupling:.1e}): "
+            "the by-motion lists are the diagonal blocks' spectra"
+        )
     b = report.blocks
     blocks = [(n, getattr(b, n)) for n in ("x", "delta", "y", "psi", "z", "theta")]
     if any(v is not None for _, v in blocks):
@@ -237,10 +267,16 @@ def render_check(
         bt.add_column("max Re", justify="right")
         bt.add_column("eigenvalues")
         for n, v in blocks:
-            bt.add_row(n, "-" if v is None else _g(_worst(v), 3), "n/a" if v is None else format_eigenvalues(v))
+            bt.add_row(
+                n,
+                "-" if v is None else _g(_worst(v), 3),
+                "n/a" if v is None else format_eigenvalues(v),
+            )
         console.print(bt)
 
-    console.print(f"asymmetry: [bold]{report.asymmetry}[/] - {_ASYMMETRY_TEXT.get(report.asymmetry, '')}")
+    console.print(
+        f"asymmetry: [bold]{report.asymmetry}[/] - {_ASYMMETRY_TEXT.get(report.asymmetry, '')}"
+    )
     for note in report.notes:
         console.print(f"note: {note}")
 
@@ -249,14 +285,18 @@ def render_check(
         verdict = Text.assemble(("NOT STABLE", "bold red"), ": " + "; ".join(failures))
         style = "red"
     elif report.stable:
-        verdict = Text.assemble(("STABLE", "bold green"),
-                                f": all 24 eigenvalues have Re{need}; slowest Re = {report.margin:.3f} 1/s")
+        verdict = Text.assemble(
+            ("STABLE", "bold green"),
+            f": all 24 eigenvalues have Re{need}; slowest Re = {report.margin:.3f} 1/s",
+        )
         style = "green"
     else:
         bad = sum(1 for e in report.eigenvalues if e.real >= -required_margin)
         word = "INSUFFICIENT MARGIN" if report.margin < 0 else "NOT STABLE"
-        verdict = Text.assemble((word, "bold red"),
-                                f": {bad} of 24 eigenvalues have Re >= {-required_margin:g}; "
-                                f"largest Re = {report.margin:.3f} 1/s")
+        verdict = Text.assemble(
+            (word, "bold red"),
+            f": {bad} of 24 eigenvalues have Re >= {-required_margin:g}; "
+            f"largest Re = {report.margin:.3f} 1/s",
+        )
         style = "red"
     console.print(Panel(verdict, border_style=style, expand=False))

@@ -144,7 +144,11 @@ class FreeVehicle:
         self._R = self._R @ _expm_so3(w * k)
         self._w = w
         # translation
-        f = self._R[:, 2] * self._thrust_n - np.array([0.0, 0.0, weight]) - p.drag_n_per_mps * self._v
+        f = (
+            self._R[:, 2] * self._thrust_n
+            - np.array([0.0, 0.0, weight])
+            - p.drag_n_per_mps * self._v
+        )
         a = f / p.mass_kg
         self._v = self._v + a * dt
         self._p = self._p + self._v * dt

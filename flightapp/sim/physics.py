@@ -347,9 +347,9 @@ class World:
                 x[b + 10] = 0.0 if z[M.POS[i]][2] <= 1e-6 else float(u_star[3 * i + 2])
             x[b + 11] = float(z[M.XI[i]])
             q = M.cable_vector(z, self._prm, i)
-            self._taut[i] = (not self._broken[i]) and float(
-                np.sqrt(q @ q)
-            ) >= self._prm.vehicles[i].cable_length - 1e-9
+            self._taut[i] = (not self._broken[i]) and float(np.sqrt(q @ q)) >= self._prm.vehicles[
+                i
+            ].cable_length - 1e-9
             v = self._veh[i]
             v.rd = (float(x[b + 6]), float(x[b + 7]), float(x[b + 8]))
             v.yaw_d = yaw[i]

@@ -30,8 +30,9 @@ async def wait_for(pred: object, within_s: float, poll: float = 0.05) -> None:
 async def test_mavsdk_offboard_attitude_and_loss_failsafe() -> None:
     clock = WallClock()
     api_port = free_udp_port()
-    cfg = AutopilotConfig("px4", links=links_for_tests(api_remote_port=api_port),
-                          params={"COM_OBL_RC_ACT": 5})
+    cfg = AutopilotConfig(
+        "px4", links=links_for_tests(api_remote_port=api_port), params={"COM_OBL_RC_ACT": 5}
+    )
     async with free_rig(cfg, clock) as rig:
         conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(conf) as mavsdk:
@@ -39,8 +40,11 @@ async def test_mavsdk_offboard_attitude_and_loss_failsafe() -> None:
             system = await mavsdk.first_autopilot(timeout_s=10.0)
             assert system is not None
             assert await system.get_system_id() == 1
-            action, offboard, tele = ActionAsync(system), OffboardAsync(system), \
-                TelemetryAsync(system)
+            action, offboard, tele = (
+                ActionAsync(system),
+                OffboardAsync(system),
+                TelemetryAsync(system),
+            )
             await wait_for(lambda: _has_position(tele), 5.0)
             await action.arm()
             await wait_for(tele.armed, 3.0)

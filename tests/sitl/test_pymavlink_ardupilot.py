@@ -34,14 +34,21 @@ async def stream(c: MavClient, clock: Clock, q: list[float], thrust: float) -> N
 async def test_pymavlink_guided_nogps() -> None:
     clock = LoopClock()
     cfg = AutopilotConfig("ardupilot", params={"MOT_THST_HOVER": 0.49})  # tuned hover
-    async with free_rig(cfg, clock) as rig, \
-            MavClient(rig.ap.link_port("gcs")) as c:
+    async with free_rig(cfg, clock) as rig, MavClient(rig.ap.link_port("gcs")) as c:
         hb = await c.recv("HEARTBEAT")
         assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
-        assert await c.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL,
-                               M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50_000) == 0
-        assert await c.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL,
-                               M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50_000) == 0
+        assert (
+            await c.command(
+                1, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50_000
+            )
+            == 0
+        )
+        assert (
+            await c.command(
+                1, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50_000
+            )
+            == 0
+        )
         assert await c.command(1, M.MAV_CMD_DO_SET_MODE, CUSTOM, 20) == 0  # GUIDED_NOGPS
         assert await c.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         async with asyncio.TaskGroup() as tg:
@@ -60,8 +67,9 @@ async def test_pymavlink_guided_nogps() -> None:
             t = tg.create_task(stream(c, clock, q_roll(15.0), 0.55))
             await clock.sleep(1.5)
             aq = await c.recv_latest("ATTITUDE_QUATERNION")
-            roll = math.degrees(math.atan2(2 * (aq.q1 * aq.q2 + aq.q3 * aq.q4),
-                                           1 - 2 * (aq.q2**2 + aq.q3**2)))
+            roll = math.degrees(
+                math.atan2(2 * (aq.q1 * aq.q2 + aq.q3 * aq.q4), 1 - 2 * (aq.q2**2 + aq.q3**2))
+            )
             assert roll == pytest.approx(15.0, abs=2.0)
             lp = await c.recv_latest("LOCAL_POSITION_NED")
             assert lp.vy > 0.3  # roll right in NED/FRD: accelerates east

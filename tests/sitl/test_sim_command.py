@@ -74,4 +74,3 @@ def test_sim_prints_its_endpoints_and_a_plain_pymavlink_script_connects() -> Non
             proc.stdout.close()
         if proc.stderr is not None:
             proc.stderr.close()
-

@@ -20,8 +20,7 @@ CUSTOM = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 async def stream(c: MavClient, clock: Clock, sysid: int, thrust: float) -> None:
     while True:
-        c.send(c.mav.set_attitude_target_encode(0, sysid, 1, 0b111, [1, 0, 0, 0], 0, 0, 0,
-                                                thrust))
+        c.send(c.mav.set_attitude_target_encode(0, sysid, 1, 0b111, [1, 0, 0, 0], 0, 0, 0, thrust))
         await clock.sleep(0.05)
 
 
@@ -29,9 +28,12 @@ async def stream(c: MavClient, clock: Clock, sysid: int, thrust: float) -> None:
 async def test_two_vehicles_independent() -> None:
     clock = LoopClock()
     v1, v2 = FreeVehicle(), FreeVehicle(position=np.array([2.0, 0.0, 0.0]))
-    async with free_rig(AutopilotConfig("px4", instance=0), clock, vehicle=v1) as r1, \
-            free_rig(AutopilotConfig("ardupilot", instance=1), clock, vehicle=v2) as r2, \
-            MavClient(r1.ap.link_port("api")) as c1, MavClient(r2.ap.link_port("api")) as c2:
+    async with (
+        free_rig(AutopilotConfig("px4", instance=0), clock, vehicle=v1) as r1,
+        free_rig(AutopilotConfig("ardupilot", instance=1), clock, vehicle=v2) as r2,
+        MavClient(r1.ap.link_port("api")) as c1,
+        MavClient(r2.ap.link_port("api")) as c2,
+    ):
         assert r1.ap.link_port("api") != r2.ap.link_port("api")
         h1, h2 = await c1.recv("HEARTBEAT"), await c2.recv("HEARTBEAT")
         assert (h1.get_srcSystem(), h1.autopilot) == (1, M.MAV_AUTOPILOT_PX4)

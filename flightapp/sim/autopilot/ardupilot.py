@@ -30,14 +30,21 @@ BRAKE = Mode("BRAKE", 17, Behaviour.HOLD, True, armable=False)
 GUIDED_NOGPS = Mode("GUIDED_NOGPS", 20, Behaviour.ATTITUDE, False)
 TAKEOFF = Mode("GUIDED", 4, Behaviour.TAKEOFF, True)  # guided take-off sub-mode
 
-_BY_NUMBER = {m.custom_mode: m for m in (STABILIZE, ALT_HOLD, GUIDED, LOITER, RTL, LAND, POSHOLD,
-                                         BRAKE, GUIDED_NOGPS)}
+_BY_NUMBER = {
+    m.custom_mode: m
+    for m in (STABILIZE, ALT_HOLD, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE, GUIDED_NOGPS)
+}
 _GUIDED_FLAG_MODES = {4, 5, 6, 16, 17, 20}
-_CAP = M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | \
-    M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | \
-    getattr(M, "MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST", 4096) | \
-    M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | \
-    M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+_CAP = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | getattr(M, "MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST", 4096)
+    | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
 
 
 class ArduPilotFlavour(Flavour):
@@ -64,8 +71,11 @@ class ArduPilotFlavour(Flavour):
         return _BY_NUMBER.get(main)
 
     def base_mode(self, mode: Mode, armed: bool) -> int:
-        b = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | \
-            M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        b = (
+            M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+            | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        )
         if mode.custom_mode in _GUIDED_FLAG_MODES:
             b |= M.MAV_MODE_FLAG_GUIDED_ENABLED
         if armed:
@@ -74,14 +84,21 @@ class ArduPilotFlavour(Flavour):
 
     def default_intervals(self, link: str) -> dict[int, float]:
         # SRx_ stream defaults of a SITL copter (EXT_STAT 2 Hz, POSITION 2, EXTRA1 4, EXTRA3 2)
-        hz = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
-              M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0, M.MAVLINK_MSG_ID_BATTERY_STATUS: 2.0,
-              M.MAVLINK_MSG_ID_ATTITUDE: 4.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 2.0}
+        hz = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+            M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: 2.0,
+            M.MAVLINK_MSG_ID_ATTITUDE: 4.0,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 2.0,
+        }
         return {k: 1.0 / v for k, v in hz.items()}
 
     def mode_change_refusal(self, ap: MockAutopilot, mode: Mode) -> str | None:
-        if mode.custom_mode in (GUIDED.custom_mode, GUIDED_NOGPS.custom_mode) and \
-                ap.reject_offboard:
+        if (
+            mode.custom_mode in (GUIDED.custom_mode, GUIDED_NOGPS.custom_mode)
+            and ap.reject_offboard
+        ):
             return f"Mode change to {mode.name} failed: unavailable"
         if mode.needs_position and not ap.estimate_valid():
             return f"Mode change to {mode.name} failed: requires position"
@@ -107,16 +124,20 @@ class ArduPilotFlavour(Flavour):
 
     def tick(self, ap: MockAutopilot, now: float) -> None:
         # GUID_TIMEOUT: without a fresh attitude target, level attitude and zero climb rate
-        if ap.mode.behaviour is Behaviour.ATTITUDE and ap.attitude_target is not None and \
-                now - ap.attitude_target.t > ap.params.get("GUID_TIMEOUT"):
+        if (
+            ap.mode.behaviour is Behaviour.ATTITUDE
+            and ap.attitude_target is not None
+            and now - ap.attitude_target.t > ap.params.get("GUID_TIMEOUT")
+        ):
             ap.attitude_target = None
         if ap.armed and ap.mode.needs_position and not ap.estimate_valid():
             ap.in_failsafe = True
             ap.statustext(M.MAV_SEVERITY_CRITICAL, "EKF Failsafe: changed to LAND Mode")
             ap.set_mode(LAND, "EKF failsafe")
 
-    def attitude_throttle(self, ap: MockAutopilot, thrust: float, tilt_cos: float,
-                          dt: float) -> float:
+    def attitude_throttle(
+        self, ap: MockAutopilot, thrust: float, tilt_cos: float, dt: float
+    ) -> float:
         if ap.params.get_int("GUID_OPTIONS") & GUID_OPTIONS_THRUST_AS_THRUST:
             return min(1.0, max(0.0, thrust))
         t = min(1.0, max(0.0, thrust))
@@ -129,8 +150,7 @@ class ArduPilotFlavour(Flavour):
     def on_attitude_target(self, ap: MockAutopilot) -> bool:
         if ap.mode.custom_mode == GUIDED_NOGPS.custom_mode:
             return True
-        if ap.mode.custom_mode == GUIDED.custom_mode and ap.mode.behaviour is not \
-                Behaviour.TAKEOFF:
+        if ap.mode.custom_mode == GUIDED.custom_mode and ap.mode.behaviour is not Behaviour.TAKEOFF:
             if ap.mode is not GUIDED_ANGLE:
                 ap.set_mode(GUIDED_ANGLE, "guided angle target")
             return True
@@ -138,8 +158,11 @@ class ArduPilotFlavour(Flavour):
         return False
 
     def on_position_target(self, ap: MockAutopilot) -> bool:
-        if ap.mode.custom_mode == GUIDED.custom_mode and ap.estimate_valid() and \
-                ap.mode.behaviour is not Behaviour.TAKEOFF:
+        if (
+            ap.mode.custom_mode == GUIDED.custom_mode
+            and ap.estimate_valid()
+            and ap.mode.behaviour is not Behaviour.TAKEOFF
+        ):
             if ap.mode is not GUIDED_PV:
                 ap.set_mode(GUIDED_PV, "guided position target")
             return True

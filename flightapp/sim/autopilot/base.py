@@ -368,8 +368,8 @@ class MockAutopilot:
             m.signing.timestamp = _signing_timestamp()
         tx.signing.sign_outgoing = True
         # as ArduPilot: only RADIO_STATUS is accepted unsigned once a key is set
-        rx.signing.allow_unsigned_callback = (
-            lambda _mav, msg_id: msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS
+        rx.signing.allow_unsigned_callback = lambda _mav, msg_id: (
+            msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS
         )
 
     # ------------------------------------------------------------------ faults
@@ -511,17 +511,33 @@ class MockAutopilot:
             if self.flavour.arm_refusal(self) is not None:
                 health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
             return enc.sys_status_encode(
-                sensors, sensors, health, 200,
-                int(self.battery_voltage() * 1000), int(self.battery_current_a * 100),
-                int(self.battery_remaining() * 100), 0, 0, 0, 0, 0, 0,
+                sensors,
+                sensors,
+                health,
+                200,
+                int(self.battery_voltage() * 1000),
+                int(self.battery_current_a * 100),
+                int(self.battery_remaining() * 100),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
             )
         if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
             cells = self.config.battery.cells
             v_cell_mv = int(self.battery_voltage() / cells * 1000)
             voltages = [v_cell_mv] * min(cells, 10) + [65535] * (10 - min(cells, 10))
             return enc.battery_status_encode(
-                0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, voltages,
-                int(self.battery_current_a * 100), int(self.battery_consumed_mah), -1,
+                0,
+                M.MAV_BATTERY_FUNCTION_ALL,
+                M.MAV_BATTERY_TYPE_LIPO,
+                32767,
+                voltages,
+                int(self.battery_current_a * 100),
+                int(self.battery_consumed_mah),
+                -1,
                 int(self.battery_remaining() * 100),
             )
         if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
@@ -536,8 +552,16 @@ class MockAutopilot:
             return enc.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, ls_)
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return enc.autopilot_version_encode(
-                self.flavour.capabilities, self.flavour.flight_sw_version, 0, 0, 0,
-                [0] * 8, [0] * 8, [0] * 8, self.flavour.vendor_id, self.flavour.product_id,
+                self.flavour.capabilities,
+                self.flavour.flight_sw_version,
+                0,
+                0,
+                0,
+                [0] * 8,
+                [0] * 8,
+                [0] * 8,
+                self.flavour.vendor_id,
+                self.flavour.product_id,
                 0x4D4F434B0000 + self.sysid,  # "MOCK" + sysid
             )
         if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
@@ -642,11 +666,18 @@ class MockAutopilot:
 
     # ------------------------------------------------------------------ commands
     def _ack(self, link: str, msg: Any, command: int, result: int) -> None:
-        setattr(self.counters, _RESULT_COUNTER.get(result, "cmd_failed"),
-                getattr(self.counters, _RESULT_COUNTER.get(result, "cmd_failed")) + 1)
+        setattr(
+            self.counters,
+            _RESULT_COUNTER.get(result, "cmd_failed"),
+            getattr(self.counters, _RESULT_COUNTER.get(result, "cmd_failed")) + 1,
+        )
         enc = self._links[link].tx
-        self.send(link, enc.command_ack_encode(
-            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        self.send(
+            link,
+            enc.command_ack_encode(
+                command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            ),
+        )
 
     def _handle_command(self, link: str, msg: Any) -> None:
         if msg.get_type() == "COMMAND_INT":
@@ -696,8 +727,11 @@ class MockAutopilot:
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
             if not _finite(p[0]) or int(p[0]) not in STREAMABLE:
                 return int(M.MAV_RESULT_UNSUPPORTED if _finite(p[0]) else M.MAV_RESULT_DENIED)
-            return int(M.MAV_RESULT_ACCEPTED if self._send_message(link, int(p[0]))
-                       else M.MAV_RESULT_FAILED)
+            return int(
+                M.MAV_RESULT_ACCEPTED
+                if self._send_message(link, int(p[0]))
+                else M.MAV_RESULT_FAILED
+            )
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send_message(link, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
             return int(M.MAV_RESULT_ACCEPTED)
@@ -742,7 +776,9 @@ class MockAutopilot:
         """Legacy REQUEST_DATA_STREAM (MAVProxy, ArduPilot's SRx_ stream groups)."""
         groups = {
             M.MAV_DATA_STREAM_EXTENDED_STATUS: (
-                M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+                M.MAVLINK_MSG_ID_SYS_STATUS,
+                M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+            ),
             M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,),
             M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
             M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS,),
@@ -756,17 +792,22 @@ class MockAutopilot:
             self.counters.rx_ignored += 1
             return
         for i in ids:
-            us = -1.0 if not msg.start_stop or msg.req_message_rate == 0 else (
-                1e6 / msg.req_message_rate)
+            us = (
+                -1.0
+                if not msg.start_stop or msg.req_message_rate == 0
+                else (1e6 / msg.req_message_rate)
+            )
             self._set_interval(link, float(i), us)
 
     def _handle_set_mode_msg(self, link: str, msg: Any) -> None:
         mode = self.flavour.mode_from_command(int(msg.base_mode), int(msg.custom_mode), -1)
-        result = (self.request_mode(mode) if mode is not None
-                  else int(self.flavour.mode_refused_result))
+        result = (
+            self.request_mode(mode) if mode is not None else int(self.flavour.mode_refused_result)
+        )
         # ArduPilot acks SET_MODE with command = the message id (11); PX4 as DO_SET_MODE
-        command = (M.MAVLINK_MSG_ID_SET_MODE if self.flavour.name == "ardupilot"
-                   else M.MAV_CMD_DO_SET_MODE)
+        command = (
+            M.MAVLINK_MSG_ID_SET_MODE if self.flavour.name == "ardupilot" else M.MAV_CMD_DO_SET_MODE
+        )
         self._ack(link, msg, command, result)
 
     # ------------------------------------------------------------------ arming / modes
@@ -796,8 +837,11 @@ class MockAutopilot:
         if not self.armed:
             return int(M.MAV_RESULT_ACCEPTED)
         if not force and not self.landed:
-            text = ("Disarming denied: not landed" if self.flavour.name == "px4"
-                    else "Disarm: vehicle flying (use force)")
+            text = (
+                "Disarming denied: not landed"
+                if self.flavour.name == "px4"
+                else "Disarm: vehicle flying (use force)"
+            )
             self.statustext(M.MAV_SEVERITY_CRITICAL, text)
             return int(self.flavour.arm_refused_result)
         self._disarm_now("command")
@@ -854,10 +898,15 @@ class MockAutopilot:
             return int(self.flavour.arm_refused_result)
         mode = self.flavour.takeoff_mode(self)
         if mode is None or not self.estimate_valid():
-            self.statustext(M.MAV_SEVERITY_CRITICAL, "Takeoff denied: no position estimate"
-                            if not self.estimate_valid() else "Takeoff denied in this mode")
-            return int(M.MAV_RESULT_FAILED if self.flavour.name == "ardupilot"
-                       else M.MAV_RESULT_DENIED)
+            self.statustext(
+                M.MAV_SEVERITY_CRITICAL,
+                "Takeoff denied: no position estimate"
+                if not self.estimate_valid()
+                else "Takeoff denied in this mode",
+            )
+            return int(
+                M.MAV_RESULT_FAILED if self.flavour.name == "ardupilot" else M.MAV_RESULT_DENIED
+            )
         self._takeoff_alt = self.flavour.takeoff_alt(self, param7)
         self.set_mode(mode, "take-off")
         return int(M.MAV_RESULT_ACCEPTED)
@@ -902,8 +951,11 @@ class MockAutopilot:
             r_des = base
         if mask & ATT_IGNORE_THRUST:
             thrust = prev.thrust if prev is not None else 0.0
-        for bit, i in ((ATT_IGNORE_ROLL_RATE, 0), (ATT_IGNORE_PITCH_RATE, 1),
-                       (ATT_IGNORE_YAW_RATE, 2)):
+        for bit, i in (
+            (ATT_IGNORE_ROLL_RATE, 0),
+            (ATT_IGNORE_PITCH_RATE, 1),
+            (ATT_IGNORE_YAW_RATE, 2),
+        ):
             if mask & bit:
                 rates[i] = 0.0
         self.attitude_target = AttitudeTarget(self.now, r_des, thrust, rates, mask)
@@ -922,8 +974,7 @@ class MockAutopilot:
         vel = None if mask & 0b111000 else np.array([msg.vx, msg.vy, msg.vz], float)
         yaw = None if mask & 1024 else float(msg.yaw)
         vals = [v for v in (pos, vel) if v is not None]
-        if any(not np.all(np.isfinite(v)) for v in vals) or (yaw is not None
-                                                             and not _finite(yaw)):
+        if any(not np.all(np.isfinite(v)) for v in vals) or (yaw is not None and not _finite(yaw)):
             self.counters.rx_invalid_values += 1
             return
         self.position_target = PositionTarget(
@@ -1084,24 +1135,34 @@ class MockAutopilot:
             self.ground_since = now
         on_ground_for = now - self.ground_since
         if self.mode.behaviour is Behaviour.LAND and on_ground_for >= self._land_disarm_delay():
-            self.statustext(M.MAV_SEVERITY_INFO, "Landing detected" if self.flavour.name == "px4"
-                            else "Land complete, disarming")
+            self.statustext(
+                M.MAV_SEVERITY_INFO,
+                "Landing detected" if self.flavour.name == "px4" else "Land complete, disarming",
+            )
             self._disarm_now("landed")
             return
         if self.flavour.name == "px4":
-            delay = (self.params.get("COM_DISARM_LAND") if self.took_off
-                     else self.params.get("COM_DISARM_PRFLT"))
+            delay = (
+                self.params.get("COM_DISARM_LAND")
+                if self.took_off
+                else self.params.get("COM_DISARM_PRFLT")
+            )
         else:
             delay = float(self.params.get("DISARM_DELAY"))
         if delay > 0 and on_ground_for >= delay and self._throttle_low():
-            self.statustext(M.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming"
-                            if self.flavour.name == "px4" else "Auto disarmed")
+            self.statustext(
+                M.MAV_SEVERITY_INFO,
+                "Disarmed by auto preflight disarming"
+                if self.flavour.name == "px4"
+                else "Auto disarmed",
+            )
             self._disarm_now("auto-disarm on ground")
 
     def _throttle_low(self) -> bool:
         # the land detector: not trying to lift off (commanded thrust well below hover)
         return self.last_cmd.throttle < 0.8 * self.flavour.hover_throttle(self) or (
-            self.mode.behaviour is not Behaviour.ATTITUDE)
+            self.mode.behaviour is not Behaviour.ATTITUDE
+        )
 
     def _land_disarm_delay(self) -> float:
         return self.params.get("COM_DISARM_LAND") if self.flavour.name == "px4" else 1.0
@@ -1117,22 +1178,31 @@ class MockAutopilot:
         """Throttle for a climb rate [m/s, up] (the autopilots' altitude/climb-rate loop)."""
         return self._climb_rate_throttle(self.port.truth(), vz_des_enu, tilt_cos, dt)
 
-    def _climb_rate_throttle(self, tr: VehicleTruth, vz_des: float, tilt_cos: float,
-                             dt: float) -> float:
+    def _climb_rate_throttle(
+        self, tr: VehicleTruth, vz_des: float, tilt_cos: float, dt: float
+    ) -> float:
         hover = self.flavour.hover_throttle(self)
         err = vz_des - self._vz_enu(tr)
         self._vz_integral = max(-0.3, min(0.3, self._vz_integral + 1.0 * err * dt))
         thr = (hover + self._vz_integral + 0.25 * err) / max(0.5, tilt_cos)
         return thr
 
-    def _position_output(self, tr: VehicleTruth, p_des: FloatArray | None,
-                         v_ff: FloatArray | None, yaw: float, dt: float,
-                         vz_limits: tuple[float, float] = (-1.0, 1.5)) -> tuple[FloatArray, float]:
+    def _position_output(
+        self,
+        tr: VehicleTruth,
+        p_des: FloatArray | None,
+        v_ff: FloatArray | None,
+        yaw: float,
+        dt: float,
+        vz_limits: tuple[float, float] = (-1.0, 1.5),
+    ) -> tuple[FloatArray, float]:
         e = self.estimate if self.estimate_valid() else None
         if e is None:  # no position: level, descend (both autopilots' fallback)
             vz = -self.flavour.land_speed(self)
-            return (level_with_yaw(thrust_dir_yaw_to_rot(np.array([0, 0, 1.0]), yaw)),
-                    self._climb_rate_throttle(tr, vz, 1.0, dt))
+            return (
+                level_with_yaw(thrust_dir_yaw_to_rot(np.array([0, 0, 1.0]), yaw)),
+                self._climb_rate_throttle(tr, vz, 1.0, dt),
+            )
         p = ned_to_enu(e.position_ned)
         v = ned_to_enu(e.velocity_ned)
         v_des = np.zeros(3) if v_ff is None else v_ff.copy()
@@ -1176,11 +1246,14 @@ class MockAutopilot:
             return level_with_yaw(tr.attitude), self._climb_rate_throttle(tr, 0.0, 1.0, dt)
         if b is Behaviour.OFFBOARD_PV and self.position_target is not None:
             pt = self.position_target
-            return self._position_output(tr, pt.position_enu, pt.velocity_enu,
-                                         yaw if pt.yaw_enu is None else pt.yaw_enu, dt)
+            return self._position_output(
+                tr, pt.position_enu, pt.velocity_enu, yaw if pt.yaw_enu is None else pt.yaw_enu, dt
+            )
         if b is Behaviour.LEVEL_ALT_HOLD:
-            return (level_with_yaw(thrust_dir_yaw_to_rot(np.array([0, 0, 1.0]), yaw)),
-                    self._climb_rate_throttle(tr, 0.0, 1.0, dt))
+            return (
+                level_with_yaw(thrust_dir_yaw_to_rot(np.array([0, 0, 1.0]), yaw)),
+                self._climb_rate_throttle(tr, 0.0, 1.0, dt),
+            )
         if b is Behaviour.TAKEOFF:
             hp = self._ensure_hold_point()
             if hp is None or self._takeoff_target_z is None:
@@ -1195,8 +1268,10 @@ class MockAutopilot:
             hp = self._ensure_hold_point()
             vz = -self.flavour.land_speed(self)
             if hp is None:
-                return (level_with_yaw(thrust_dir_yaw_to_rot(np.array([0, 0, 1.0]), yaw)),
-                        self._climb_rate_throttle(tr, vz, 1.0, dt))
+                return (
+                    level_with_yaw(thrust_dir_yaw_to_rot(np.array([0, 0, 1.0]), yaw)),
+                    self._climb_rate_throttle(tr, vz, 1.0, dt),
+                )
             att, _ = self._position_output(tr, np.array([hp[0], hp[1], -1e3]), None, yaw, dt)
             return att, self._climb_rate_throttle(tr, vz, float(att[2, 2]), dt)
         if b is Behaviour.RTL and self.home_enu is not None and self.estimate_valid():

@@ -89,8 +89,9 @@ class Flavour(ABC):
         """Flavour timers: offboard / guided timeouts, failsafes."""
 
     @abstractmethod
-    def attitude_throttle(self, ap: MockAutopilot, thrust: float, tilt_cos: float,
-                          dt: float) -> float:
+    def attitude_throttle(
+        self, ap: MockAutopilot, thrust: float, tilt_cos: float, dt: float
+    ) -> float:
         """SET_ATTITUDE_TARGET.thrust -> normalized throttle."""
 
     @abstractmethod

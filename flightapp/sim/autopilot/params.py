@@ -122,8 +122,13 @@ def px4_params(system_id: int) -> list[ParamDef]:
         ParamDef("MAV_COMP_ID", 1, INT32, "MAVLink component id"),
         ParamDef("SYS_AUTOSTART", 10016, INT32, "airframe (informational)"),
         ParamDef("COM_OF_LOSS_T", 1.0, FLOAT, "offboard loss timeout [s]"),
-        ParamDef("COM_OBL_RC_ACT", 0, INT32, "offboard loss action: 0 Position, 1 Altitude, "
-                 "2 Manual, 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm"),
+        ParamDef(
+            "COM_OBL_RC_ACT",
+            0,
+            INT32,
+            "offboard loss action: 0 Position, 1 Altitude, "
+            "2 Manual, 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm",
+        ),
         ParamDef("COM_FAIL_ACT_T", 5.0, FLOAT, "delay in Hold before the failsafe action [s]"),
         ParamDef("COM_DISARM_LAND", 2.0, FLOAT, "auto-disarm after landing [s]"),
         ParamDef("COM_DISARM_PRFLT", 10.0, FLOAT, "auto-disarm if no take-off after arming [s]"),
@@ -148,8 +153,12 @@ def ardupilot_params(system_id: int) -> list[ParamDef]:
         ParamDef("SYSID_THISMAV", system_id, INT16, "MAVLink system id"),
         ParamDef("SYSID_MYGCS", 255, INT16, "GCS system id"),
         ParamDef("FORMAT_VERSION", 120, INT16, "parameter format (informational)"),
-        ParamDef("GUID_OPTIONS", 0, INT32, "bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, "
-                 "not climb rate"),
+        ParamDef(
+            "GUID_OPTIONS",
+            0,
+            INT32,
+            "bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, not climb rate",
+        ),
         ParamDef("GUID_TIMEOUT", 3.0, FLOAT, "guided attitude target timeout [s]"),
         ParamDef("DISARM_DELAY", 10, INT8, "auto-disarm delay when landed [s]"),
         ParamDef("ARMING_CHECK", 1, INT32, "pre-arm checks (1 = all)"),

@@ -17,7 +17,14 @@ M = mavlink
 
 # PX4 main modes (px4_custom_mode.h)
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = (
-    1, 2, 3, 4, 5, 6, 7)
+    1,
+    2,
+    3,
+    4,
+    5,
+    6,
+    7,
+)
 # AUTO sub modes
 SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
 
@@ -30,8 +37,9 @@ def decode_px4_custom_mode(custom_mode: int) -> tuple[int, int]:
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
-def _m(name: str, main: int, sub: int, b: Behaviour, pos: bool, armable: bool = True,
-       rc: bool = False) -> Mode:
+def _m(
+    name: str, main: int, sub: int, b: Behaviour, pos: bool, armable: bool = True, rc: bool = False
+) -> Mode:
     return Mode(name, px4_custom_mode(main, sub), b, pos, armable, rc)
 
 
@@ -48,13 +56,20 @@ MISSION = _m("AUTO_MISSION", MAIN_AUTO, SUB_MISSION, Behaviour.HOLD, True)
 OFFBOARD_ATT = _m("OFFBOARD", MAIN_OFFBOARD, 0, Behaviour.ATTITUDE, False)
 OFFBOARD_PV = _m("OFFBOARD", MAIN_OFFBOARD, 0, Behaviour.OFFBOARD_PV, True)
 
-_BY_CUSTOM = {m.custom_mode: m for m in (MANUAL, STABILIZED, ACRO, ALTCTL, POSCTL, HOLD, TAKEOFF,
-                                         LAND, RTL, MISSION)}
-_CAP = M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | \
-    M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | \
-    getattr(M, "MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE", 16) | \
-    M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | \
-    M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+_BY_CUSTOM = {
+    m.custom_mode: m
+    for m in (MANUAL, STABILIZED, ACRO, ALTCTL, POSCTL, HOLD, TAKEOFF, LAND, RTL, MISSION)
+}
+_CAP = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | getattr(M, "MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE", 16)
+    | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
 
 
 class Px4Flavour(Flavour):
@@ -97,11 +112,17 @@ class Px4Flavour(Flavour):
         b = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         main, _ = decode_px4_custom_mode(mode.custom_mode)
         if main in (MAIN_AUTO, MAIN_OFFBOARD):
-            b |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | \
-                M.MAV_MODE_FLAG_GUIDED_ENABLED
+            b |= (
+                M.MAV_MODE_FLAG_AUTO_ENABLED
+                | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+                | M.MAV_MODE_FLAG_GUIDED_ENABLED
+            )
         elif main == MAIN_POSCTL:
-            b |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | \
-                M.MAV_MODE_FLAG_GUIDED_ENABLED
+            b |= (
+                M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+                | M.MAV_MODE_FLAG_GUIDED_ENABLED
+            )
         else:
             b |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
         if armed:
@@ -110,15 +131,25 @@ class Px4Flavour(Flavour):
 
     def default_intervals(self, link: str) -> dict[int, float]:
         if link == "api":  # PX4 "onboard" mode stream set (reduced)
-            hz = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
-                  M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0, M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
-                  M.MAVLINK_MSG_ID_ATTITUDE: 50.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
-                  M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0}
+            hz = {
+                M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+                M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+                M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+                M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+                M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+                M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+                M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+            }
         else:  # "normal" (GCS) mode
-            hz = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-                  M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-                  M.MAVLINK_MSG_ID_ATTITUDE: 20.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
-                  M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0}
+            hz = {
+                M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+                M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+                M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+                M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+                M.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+                M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+                M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+            }
         return {k: 1.0 / v for k, v in hz.items()}
 
     def _mode_unavailable(self, ap: MockAutopilot, mode: Mode) -> str | None:
@@ -194,8 +225,9 @@ class Px4Flavour(Flavour):
         }.get(act, hold)
         ap.set_mode(target, f"offboard loss action {act}")
 
-    def attitude_throttle(self, ap: MockAutopilot, thrust: float, tilt_cos: float,
-                          dt: float) -> float:
+    def attitude_throttle(
+        self, ap: MockAutopilot, thrust: float, tilt_cos: float, dt: float
+    ) -> float:
         return min(1.0, max(0.0, thrust))  # PX4: normalized collective thrust
 
     def on_attitude_target(self, ap: MockAutopilot) -> bool:

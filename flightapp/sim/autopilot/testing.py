@@ -32,8 +32,9 @@ class Steppable(Protocol):
     def step(self, dt: float) -> None: ...
 
 
-async def step_on_clock(vehicle: Steppable, clock: Clock, dt: float = 0.005,
-                        wall_poll_s: float = 0.002) -> None:
+async def step_on_clock(
+    vehicle: Steppable, clock: Clock, dt: float = 0.005, wall_poll_s: float = 0.002
+) -> None:
     """Step `vehicle` so that its time follows `clock` (fixed sub-steps of dt); runs until
     cancelled. Sleeps a short wall interval between batches so the loop stays responsive."""
     t_sim = clock.now()
@@ -67,9 +68,15 @@ class _ClientProtocol(asyncio.DatagramProtocol):
 class MavClient:
     """An asyncio MAVLink 2 client on its own UDP socket, talking to one remote port."""
 
-    def __init__(self, remote_port: int, system_id: int = 255, component_id: int = 190,
-                 local_port: int = 0, signing_key: bytes | None = None,
-                 queue_size: int = 4096) -> None:
+    def __init__(
+        self,
+        remote_port: int,
+        system_id: int = 255,
+        component_id: int = 190,
+        local_port: int = 0,
+        signing_key: bytes | None = None,
+        queue_size: int = 4096,
+    ) -> None:
         self.remote = ("127.0.0.1", remote_port)
         self.local_port = local_port
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
@@ -92,7 +99,8 @@ class MavClient:
     async def __aenter__(self) -> MavClient:
         loop = asyncio.get_running_loop()
         t, _ = await loop.create_datagram_endpoint(
-            lambda: _ClientProtocol(self), local_addr=("127.0.0.1", self.local_port))
+            lambda: _ClientProtocol(self), local_addr=("127.0.0.1", self.local_port)
+        )
         self._transport = t
         self.local_port = int(t.get_extra_info("sockname")[1])
         # announce ourselves (a GCS heartbeat): the autopilot then replies to this socket
@@ -130,8 +138,12 @@ class MavClient:
         while not self._queue.empty():
             self._queue.get_nowait()
 
-    async def recv(self, mtype: str | tuple[str, ...], within_s: float = 5.0,
-                   cond: Callable[[Any], bool] | None = None) -> Any:
+    async def recv(
+        self,
+        mtype: str | tuple[str, ...],
+        within_s: float = 5.0,
+        cond: Callable[[Any], bool] | None = None,
+    ) -> Any:
         """Next message of a type (and condition), within `within_s` seconds of the loop's time."""
         types = (mtype,) if isinstance(mtype, str) else mtype
         async with asyncio.timeout(within_s):
@@ -158,8 +170,14 @@ class VisionFeeder:
     """Stand-in mocap emitter: VISION_POSITION_ESTIMATE of the vehicle truth (ENU -> NED) at
     rate_hz of `clock` time, to a mock autopilot's UDP port. Runs until cancelled."""
 
-    def __init__(self, port: VehiclePort, clock: Clock, remote_port: int,
-                 rate_hz: float = 50.0, system_id: int = 254) -> None:
+    def __init__(
+        self,
+        port: VehiclePort,
+        clock: Clock,
+        remote_port: int,
+        rate_hz: float = 50.0,
+        system_id: int = 254,
+    ) -> None:
         self.port = port
         self.clock = clock
         self.rate_hz = rate_hz
@@ -177,8 +195,11 @@ class VisionFeeder:
                     p = enu_to_ned(tr.position)
                     roll, pitch, yaw = euler_zyx_from_rot(rot_enu_flu_to_ned_frd(tr.attitude))
                     usec = int(max(0.0, tr.t) * 1e6)  # stamped with the state's sim time
-                    self.client.send(self.client.mav.vision_position_estimate_encode(
-                        usec, float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw))
+                    self.client.send(
+                        self.client.mav.vision_position_estimate_encode(
+                            usec, float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw
+                        )
+                    )
                     self.sent += 1
                 t_next = max(t_next + period, self.clock.now())
                 await self.clock.sleep_until(t_next)
@@ -206,8 +227,13 @@ class Rig:
 
 
 @asynccontextmanager
-async def free_rig(config: AutopilotConfig, clock: Clock, *, vision: bool = True,
-                   vehicle: FreeVehicle | None = None) -> AsyncIterator[Rig]:
+async def free_rig(
+    config: AutopilotConfig,
+    clock: Clock,
+    *,
+    vision: bool = True,
+    vehicle: FreeVehicle | None = None,
+) -> AsyncIterator[Rig]:
     """A mock autopilot on a FreeVehicle stepped on `clock`, with a vision feeder; all tasks
     are cancelled and sockets closed on exit."""
     veh = vehicle or FreeVehicle(FreeVehicleParams())

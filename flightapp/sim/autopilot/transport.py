@@ -96,8 +96,9 @@ class UdpLink:
             self._transport = None
 
 
-def px4_sitl_links(instance: int, *, base_api: int = 14540, gcs_port: int = 14550,
-                   bind_ports: bool = True) -> list[LinkConfig]:
+def px4_sitl_links(
+    instance: int, *, base_api: int = 14540, gcs_port: int = 14550, bind_ports: bool = True
+) -> list[LinkConfig]:
     """PX4 SITL layout: instance i binds 14580+i and sends to 14540+i (offboard API link),
     binds 18570+i and sends to 14550 (GCS link). bind_ports=False binds OS-chosen ports."""
     return [
@@ -111,8 +112,10 @@ def ardupilot_sitl_links(instance: int, *, bind_ports: bool = True) -> list[Link
     14550/14551). The mock has no TCP; it speaks UDP the way MAVProxy's --out does: it sends to
     14550+10i (GCS) and 14551+10i (API), binding 15760+10i / 15761+10i for replies."""
     return [
-        LinkConfig("api", 15761 + 10 * instance if bind_ports else 0,
-                   remote_port=14551 + 10 * instance),
-        LinkConfig("gcs", 15760 + 10 * instance if bind_ports else 0,
-                   remote_port=14550 + 10 * instance),
+        LinkConfig(
+            "api", 15761 + 10 * instance if bind_ports else 0, remote_port=14551 + 10 * instance
+        ),
+        LinkConfig(
+            "gcs", 15760 + 10 * instance if bind_ports else 0, remote_port=14550 + 10 * instance
+        ),
     ]

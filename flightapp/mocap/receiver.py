@@ -4,23 +4,51 @@ Delivery guarantee: *newest wins*. The receiver keeps exactly one frame, the new
 a consumer that falls behind skips frames (counted) and always gets the latest. Nothing queues, so
 latency cannot grow. Datagrams from addresses outside the allowlist, undecodable ones and frames
 older than the one held are dropped and counted by reason.
+
+The receiver is protocol-neutral: a `decoder` turns a datagram into a world-frame MocapFrame (default:
+the SITL wire format, flightapp.mocap.wire), or None for a protocol's control datagrams (server
+info, model definitions). Stream clients that are not one-datagram-per-frame (the QTM RT protocol
+over TCP) hand decoded frames to `accept()`. Either way the same checks and counters apply.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import socket
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from flightapp.clock import Clock
 from flightapp.flight.estimator import Pose
-from flightapp.mocap.wire import MocapDecodeError, MocapFrame, decode_frame
+from flightapp.mocap.wire import MocapDecodeError, MocapFrame, RigidBodyPose, decode_frame
 
 log = logging.getLogger(__name__)
+
+# A frame number this far below the newest held is a restarted source (QTM/Motive restarted, a
+# counter wrap), not a late datagram: it is accepted and counted as a restart.
+RESTART_GAP = 1000
+# ... and so is any older frame number once nothing newer has arrived for this long [s].
+RESTART_SILENCE_S = 0.5
+
+
+class ProtocolError(ValueError):
+    """A datagram or packet that is not a valid message of its protocol; `.reason` is a short key."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+class DatagramDecoder(Protocol):
+    """datagram -> frame (world ENU m), None for a control message; raises ProtocolError or
+    MocapDecodeError for anything malformed."""
+
+    def __call__(self, data: bytes) -> MocapFrame | None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,6 +57,9 @@ class BodyMap:
 
     bar: str
     vehicles: tuple[str, str]
+
+    def names(self) -> tuple[str, str, str]:
+        return self.bar, self.vehicles[0], self.vehicles[1]
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,8 +81,16 @@ class ReceiverCounters:
     accepted: int = 0
     skipped: int = 0  # accepted frames the consumer never took (it was slower than the stream)
     foreign: int = 0  # from an address not on the allowlist
-    stale: int = 0  # frame number not newer than the newest held
+    stale: int = 0  # frame number not newer than the newest held (late or duplicated)
     rejected: Counter[str] = field(default_factory=Counter)  # decode errors by reason
+    control: int = 0  # protocol control messages (server info, model definitions, events)
+    missed: int = 0  # frame numbers skipped by the source stream (gaps: dropped on the way)
+    restarts: int = 0  # frame number fell back by more than RESTART_GAP: the source restarted
+    merged: int = 0  # datagrams that completed an already-held frame (Vicon: objects split)
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
 
 
 class NewestFrame:
@@ -82,13 +121,28 @@ class NewestFrame:
         return obs
 
 
-def _to_pose(frame: MocapFrame, name: str) -> Pose | None:
-    for b in frame.bodies:
+def find_body(bodies: tuple[RigidBodyPose, ...], name: str) -> RigidBodyPose | None:
+    """The body called `name`; `#N` (N digits) selects the body whose id is N (NatNet ids)."""
+    for b in bodies:
         if b.name == name:
-            if not b.valid:
-                return None
-            return Pose(np.asarray(b.position, dtype=float), np.asarray(b.quaternion, dtype=float))
+            return b
+    if name.startswith("#") and name[1:].isdigit():
+        bid = int(name[1:])
+        for b in bodies:
+            if b.id == bid:
+                return b
     return None
+
+
+def _to_pose(frame: MocapFrame, name: str) -> Pose | None:
+    b = find_body(frame.bodies, name)
+    if b is None or not b.valid:
+        return None
+    return Pose(np.asarray(b.position, dtype=float), np.asarray(b.quaternion, dtype=float))
+
+
+MAX_DRAIN = 4096  # datagrams read per wake-up at most (the rest wait for the next one)
+MAX_DATAGRAM = 65535
 
 
 class MocapReceiver(asyncio.DatagramProtocol):
@@ -98,26 +152,63 @@ class MocapReceiver(asyncio.DatagramProtocol):
         clock: Clock,
         allow_from: frozenset[str] | None = None,
         on_frame: Callable[[MocapFrame], None] | None = None,
+        decoder: DatagramDecoder | None = None,
     ) -> None:
         self.bodies = bodies
+        self.decoder: DatagramDecoder = decoder if decoder is not None else decode_frame
+        self.partial_frames = False  # datagrams may each carry part of a frame (Vicon Tracker)
         self.clock = clock
         self.allow_from = allow_from  # None: any source (the SITL default on loopback)
         self.counters = ReceiverCounters()
         self.slot = NewestFrame()
-        self._on_frame = on_frame
+        self.on_frame = on_frame
         self._newest_frame_number: int | None = None
-        self._transport: asyncio.DatagramTransport | None = None
+        self._held: MocapFrame | None = None
+        self._sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
 
     async def open(self, host: str, port: int) -> int:
+        """Bind a non-blocking UDP socket and read it from the loop.
+
+        Not asyncio's datagram transport: that reads one datagram per loop iteration, so under load
+        the frames queued in the kernel were handled oldest first (measured: at 1000 Hz the control
+        loop ran 115 ms behind on stale frames). Here each wake-up drains the socket.
+        """
         loop = asyncio.get_running_loop()
-        transport, _ = await loop.create_datagram_endpoint(lambda: self, local_addr=(host, port))
-        self._transport = transport
-        return int(transport.get_extra_info("sockname")[1])
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((host, port))
+            sock.setblocking(False)
+        except OSError:
+            sock.close()
+            raise
+        self._sock, self._loop = sock, loop
+        loop.add_reader(sock.fileno(), self._readable)
+        return int(sock.getsockname()[1])
 
     def close(self) -> None:
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+        if self._sock is not None:
+            if self._loop is not None and not self._loop.is_closed():
+                self._loop.remove_reader(self._sock.fileno())
+            self._sock.close()
+            self._sock = None
+
+    def _readable(self) -> None:
+        """Read and decode everything queued in one go. accept() keeps the newest by frame number
+        (a reordered older frame is stale); the control task wakes once and takes that newest."""
+        sock = self._sock
+        if sock is None:
+            return
+        for _ in range(MAX_DRAIN):
+            try:
+                data, addr = sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:  # e.g. ICMP errors surfacing on the socket
+                log.debug("mocap socket error: %s", exc)
+                break
+            self.datagram_received(data, addr)
 
     def datagram_received(self, data: bytes, addr: tuple[str | int, ...]) -> None:
         c = self.counters
@@ -126,24 +217,64 @@ class MocapReceiver(asyncio.DatagramProtocol):
             c.foreign += 1
             return
         try:
-            frame = decode_frame(data)
+            frame = self.decoder(data)
         except MocapDecodeError as exc:
             c.rejected[exc.reason.value] += 1
             return
-        if (
-            self._newest_frame_number is not None
-            and frame.frame_number <= self._newest_frame_number
-        ):
-            c.stale += 1
+        except ProtocolError as exc:
+            c.rejected[exc.reason] += 1
             return
-        self._newest_frame_number = frame.frame_number
+        if frame is None:
+            c.control += 1
+            return
+        self.accept(frame, partial=self.partial_frames)
+
+    def reject(self, reason: str) -> None:
+        """Count a malformed message found by a stream client (not a datagram)."""
+        self.counters.rejected[reason] += 1
+
+    def accept(self, frame: MocapFrame, partial: bool = False) -> bool:
+        """A decoded world-frame frame: drop it if stale, else publish it (newest wins).
+
+        partial: the frame may be one of several datagrams of the same capture (Vicon Tracker splits
+        objects over datagrams); one with the frame number held completes the held frame.
+        """
+        c = self.counters
+        newest = self._newest_frame_number
+        fn = frame.frame_number
+        if partial and newest is not None and fn == newest and self._held is not None:
+            names = {b.name for b in self._held.bodies}
+            extra = tuple(b for b in frame.bodies if b.name not in names)
+            if not extra:
+                c.stale += 1
+                return False
+            frame = MocapFrame(
+                fn,
+                self._held.timestamp_us,
+                self._held.latency_us,
+                self._held.bodies + extra,
+                self._held.convention,
+            )
+            c.merged += 1
+            c.accepted -= 1  # the same capture, republished
+        elif newest is not None and fn <= newest:
+            held = self.slot.peek()
+            silent = held is not None and self.clock.now() - held.t_arrival > RESTART_SILENCE_S
+            if newest - fn <= RESTART_GAP and not silent:
+                c.stale += 1
+                return False
+            c.restarts += 1
+        elif newest is not None and fn > newest + 1:
+            c.missed += fn - newest - 1
+        self._newest_frame_number = fn
+        self._held = frame
         prev = self.slot.peek()
-        if prev is not None and prev.seq > self.slot.taken_seq:  # replaced before anyone took it
-            c.skipped += 1
+        if prev is not None and prev.seq > self.slot.taken_seq and prev.frame_number != fn:
+            c.skipped += 1  # replaced before anyone took it
         c.accepted += 1
         obs = MocapObservation(
-            seq=c.accepted,
-            frame_number=frame.frame_number,
+            seq=(prev.seq + 1) if prev is not None else 1,
+            frame_number=fn,
             t_arrival=self.clock.now(),
             t_source=frame.timestamp_s,
             latency=frame.latency_s,
@@ -154,8 +285,9 @@ class MocapReceiver(asyncio.DatagramProtocol):
             ),
         )
         self.slot.put(obs)
-        if self._on_frame is not None:
-            self._on_frame(frame)
+        if self.on_frame is not None:
+            self.on_frame(frame)
+        return True
 
     def error_received(self, exc: Exception) -> None:
         log.debug("mocap socket error: %s", exc)

@@ -19,7 +19,6 @@ from flightapp.flight.profile import Phase, ProfileTiming
 from flightapp.links.base import Backend, LinkSettings, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter, TlogWriter
 from flightapp.mavlink.modes import Flavour
-from flightapp.mocap.receiver import BodyMap, MocapReceiver
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
 from flightapp.runtime.events import FlightSummary
 from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
@@ -107,23 +106,19 @@ async def fly(
     log_path = default_log_path(mission, opts.log_dir)
     flight_log = FlightLogWriter(log_path, metadata={"mission": mission.name, "sim": str(opts.sim)})
     tlogs = tuple(TlogWriter(log_path.with_suffix(f".{vid}.tlog")) for vid in mission.vehicle_ids)
-    mcfg = mission.config.mocap
-    names = (
-        mcfg.bar_body if mcfg is not None else "bar",
-        tuple(
-            (mcfg.vehicle_bodies.get(vid, vid) if mcfg is not None else vid)
-            for vid in mission.vehicle_ids
-        ),
-    )
-    allow = frozenset(mcfg.allow_from) if mcfg is not None and mcfg.allow_from is not None else None
-    receiver = MocapReceiver(BodyMap(names[0], (names[1][0], names[1][1])), clock, allow_from=allow)
-    listen = "127.0.0.1" if opts.sim else (mcfg.listen if mcfg is not None else "0.0.0.0")
-    port = 0 if (opts.sim and opts.auto_ports) else (mcfg.port if mcfg is not None else 5005)
+    from flightapp.mocap.adapters import MocapConfigError, make_mocap_source
+
     try:
-        mocap_port = await receiver.open(listen, port)
-    except OSError as exc:
+        source = make_mocap_source(
+            mission, clock, sim=opts.sim, port=0 if (opts.sim and opts.auto_ports) else None
+        )
+        mocap_port = await source.open()
+    except (MocapConfigError, OSError) as exc:
         flight_log.close()
-        raise LaunchError(f"mocap: cannot listen on udp {listen}:{port}: {exc}") from exc
+        raise LaunchError(f"mocap: {exc}") from exc
+    receiver = source.receiver
+    for line in source.describe:
+        log.info(line)
     world = None
     urls = None
     if opts.sim:
@@ -168,7 +163,7 @@ async def fly(
         if opts.install_signal_handlers:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.remove_signal_handler(sig)
-        receiver.close()
+        await source.close()
         for lk in links:
             await lk.close()
         for tl in tlogs:

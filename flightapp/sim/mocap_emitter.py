@@ -7,11 +7,16 @@ reported not tracked, freeze = stuck at the last pose, delay = pose from `second
 
 Timestamps are the capture time on the clock, in microseconds; the latency field is the delay from
 capture to transmission of that datagram. All randomness comes from one seeded RNG.
+
+Output: by default the SITL wire format to `target`. `EmitterConfig.output` (or a `sink`) makes it
+speak a real system's protocol instead (flightapp.sim.mocap_servers): "vicon" pushes Tracker's UDP
+object stream to `target`; "qtm" and "natnet" run a QTM RT / Motive NatNet server bound at `target`
+(port 0: OS-chosen, see `emitter.sink.port` / `.command_port` once running), so SITL flights decode
+the stream with the same adapter code as real flights.
 """
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import heapq
 import math
@@ -27,8 +32,8 @@ from flightapp.mocap.wire import (
     MocapFrame,
     RigidBodyPose,
     WireConvention,
-    encode_frame,
 )
+from flightapp.sim.mocap_servers.base import FORMATS, FrameSink, make_sink
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -61,13 +66,21 @@ class EmitterConfig:
     seed: int = 0
     history_s: float = 2.0  # pose history kept for delay faults
     first_id: int = 1  # body k of the source gets id first_id + k
+    output: str = "sitl"  # sitl | qtm | natnet | vicon (flightapp.sim.mocap_servers)
 
     def __post_init__(self) -> None:
+        if self.output not in FORMATS:
+            raise ValueError(f"output must be one of {', '.join(FORMATS)}, got {self.output!r}")
         if not 0.0 < self.rate_hz <= MAX_RATE_HZ:
             raise ValueError(f"rate_hz must be in (0, {MAX_RATE_HZ}], got {self.rate_hz}")
         if not 0.0 <= self.dropout_prob <= 1.0:
             raise ValueError("dropout_prob must be in [0, 1]")
-        for name in ("position_noise_std_m", "orientation_noise_std_rad", "latency_s", "jitter_std_s"):
+        for name in (
+            "position_noise_std_m",
+            "orientation_noise_std_rad",
+            "latency_s",
+            "jitter_std_s",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0")
 
@@ -88,6 +101,7 @@ class MocapEmitter:
         target: tuple[str, int],
         clock: Clock,
         config: EmitterConfig | None = None,
+        sink: FrameSink | None = None,
     ) -> None:
         self._source = source
         self._target = target
@@ -102,7 +116,8 @@ class MocapEmitter:
         self._captured = 0
         self._sent = 0
         self._dropped = 0
-        self._queue: list[tuple[float, int, bytes]] = []
+        self._queue: list[tuple[float, int, MocapFrame]] = []
+        self.sink: FrameSink | None = sink
 
     # ---------------------------------------------------------------- fault hooks
     def drop_body(self, body_id: int, on: bool = True) -> None:
@@ -191,17 +206,18 @@ class MocapEmitter:
     # ---------------------------------------------------------------- the loop
     async def run(self, duration: float | None = None) -> EmitterStats:
         """Emit until cancelled (or for `duration` seconds of clock time)."""
-        loop = asyncio.get_running_loop()
-        transport, _ = await loop.create_datagram_endpoint(
-            asyncio.DatagramProtocol, remote_addr=self._target
-        )
+        if self.sink is None:
+            names = [p.name for p in self._source()]
+            self.sink = make_sink(self.cfg.output, self._target, names)
+        sink = self.sink
+        await sink.start()
         try:
-            await self._loop(transport, duration)
+            await self._loop(sink, duration)
         finally:
-            transport.close()
+            await sink.close()
         return self.stats
 
-    async def _loop(self, transport: asyncio.DatagramTransport, duration: float | None) -> None:
+    async def _loop(self, sink: FrameSink, duration: float | None) -> None:
         cfg = self.cfg
         period = 1.0 / cfg.rate_hz
         t0 = self._clock.now()
@@ -214,11 +230,11 @@ class MocapEmitter:
                 return
             # send everything due before the next capture
             while self._queue and (self._queue[0][0] <= t_cap or t_cap >= t_end):
-                t_send, _, data = self._queue[0]
+                t_send, _, frame = self._queue[0]
                 await self._clock.sleep_until(t_send)
                 heapq.heappop(self._queue)
                 with contextlib.suppress(OSError):  # e.g. ICMP port unreachable on loopback
-                    transport.sendto(data)
+                    sink.send(frame)
                     self._sent += 1
             if t_cap >= t_end:
                 continue
@@ -238,7 +254,7 @@ class MocapEmitter:
                 frame.bodies,
                 frame.convention,
             )
-            heapq.heappush(self._queue, (t_cap + delay, seq, encode_frame(frame)))
+            heapq.heappush(self._queue, (t_cap + delay, seq, frame))
             seq += 1
 
 

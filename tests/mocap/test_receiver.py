@@ -100,3 +100,25 @@ async def test_an_invalid_body_is_reported_missing() -> None:
     finally:
         tx.close()
         rx.close()
+
+
+@pytest.mark.asyncio
+async def test_a_backlog_in_the_kernel_is_drained_and_the_newest_frame_wins() -> None:
+    """Frames queued while the loop was busy: one wake-up reads them all and the consumer gets the
+    newest (asyncio's datagram transport hands them over one per loop iteration, oldest first: at
+    1000 Hz the control loop then ran 115 ms behind on stale frames)."""
+    rx = MocapReceiver(BODIES, WallClock())
+    tx, addr = await _open(rx)
+    try:
+        for k in range(1, 61):  # sent while the loop is not running: all queue in the kernel
+            tx.sendto(_frame(k), addr)
+        obs = await asyncio.wait_for(rx.slot.take_newer(), 1.0)
+        assert obs.frame_number == 60
+        assert rx.counters.accepted == 60
+        assert rx.counters.skipped == 59  # replaced before the consumer took them
+        # and the consumer woke once, not 60 times: nothing newer is pending now
+        with pytest.raises(TimeoutError):
+            await asyncio.wait_for(rx.slot.take_newer(), 0.05)
+    finally:
+        tx.close()
+        rx.close()

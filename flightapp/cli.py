@@ -141,7 +141,12 @@ def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         metavar="K",
         help="SITL only: K x real time on lockstep virtual time (default: the mission's sim.speed, 1)",
     )
-    p.add_argument("--no-tui", action="store_true", help="run headless (progress on stderr)")
+    p.add_argument(
+        "--no-tui",
+        action="store_true",
+        help="run headless (progress on stderr); the default on a terminal is the operator "
+        "dashboard in its own process (docs/dashboard.md)",
+    )
     p.add_argument(
         "--summary", metavar="FILE", default=None, help="write the JSON flight summary here"
     )
@@ -191,25 +196,60 @@ def _run_fly(args: argparse.Namespace) -> int:
     if mission.plan is None:
         print(f"flightapp: {mission.path}: the mission has no plan to fly", file=sys.stderr)
         return EXIT_INVALID
-    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    from flightapp.runtime.app import RuntimeOptions
+    from flightapp.runtime.ipc import default_socket_path
+    from flightapp.runtime.launch import LaunchError, LaunchOptions, run_flight
+
+    sock = default_socket_path(mission.name)
+    dashboard = None
+    if not args.no_tui and sys.stdout.isatty() and sys.stdin.isatty():
+        # The dashboard is a separate process on the terminal (flightapp.tui.spawn): its rendering
+        # never shares the flight's event loop, and if it dies the flight goes on headless.
+        import time
+
+        from flightapp.tui.spawn import DashboardProcess
+
+        text_log = Path(args.log_dir) / f"{time.strftime('%Y%m%d-%H%M%S')}-{mission.name}.log"
+        text_log.parent.mkdir(parents=True, exist_ok=True)
+        dashboard = DashboardProcess(sock, text_log)
+        try:
+            dashboard.start()
+        except OSError as e:
+            print(f"flightapp: cannot start the dashboard ({e}): headless", file=sys.stderr)
+            dashboard = None
+    if dashboard is not None:
+        logging.basicConfig(
+            level=logging.INFO,
+            format="%(asctime)s %(name)s %(levelname)s %(message)s",
+            filename=str(dashboard.text_log),
+        )
+    else:
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     for noisy in ("flightapp.sim",):
         logging.getLogger(noisy).setLevel(logging.WARNING)
-
-    from flightapp.runtime.app import RuntimeOptions
-    from flightapp.runtime.launch import LaunchError, LaunchOptions, run_flight
 
     opts = LaunchOptions(
         sim=args.sim,
         speed=args.speed,
         auto_ports=args.auto_ports,
         log_dir=Path(args.log_dir),
-        runtime=RuntimeOptions(assume_yes=args.yes, max_duration_s=args.max_duration),
+        runtime=RuntimeOptions(
+            assume_yes=args.yes,
+            max_duration_s=args.max_duration,
+            control_socket=sock,
+            confirm_via_inbox=dashboard is not None,
+        ),
     )
     try:
         summary = run_flight(mission, opts)
     except LaunchError as e:
+        if dashboard is not None:
+            dashboard.finish(terminate=True)
         print(f"flightapp: {e}", file=sys.stderr)
         return EXIT_INVALID
+    finally:
+        if dashboard is not None:
+            dashboard.finish()  # the operator reads the end on the dashboard, then quits it
     doc = summary.as_json()
     if args.summary:
         Path(args.summary).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
@@ -408,11 +448,21 @@ def _run_abort(args: argparse.Namespace) -> int:
 def _add_monitor(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "monitor",
-        help="watch a running flight (read-only; abort allowed)",
-        description="Attach to a flight running on this machine through its control socket.",
+        help="watch a running flight: the dashboard (read-only, abort allowed; --operator: all)",
+        description="Attach to a flight running on this machine through its control socket. On a "
+        "terminal: the dashboard (docs/dashboard.md); otherwise one line per snapshot.",
     )
     p.add_argument("--socket", default=None, metavar="PATH")
     p.add_argument("--once", action="store_true", help="print one snapshot as JSON and exit")
+    p.add_argument(
+        "--operator",
+        action="store_true",
+        help="operator role: confirm take-off, hold/resume, land, abort (default: read-only, "
+        "abort only)",
+    )
+    p.add_argument(
+        "--plain", action="store_true", help="one line per snapshot instead of the dashboard"
+    )
     p.set_defaults(run=_run_monitor)
 
 
@@ -426,6 +476,15 @@ def _run_monitor(args: argparse.Namespace) -> int:
         print(f"flightapp monitor: {why}", file=sys.stderr)
         return EXIT_FAILED
     assert isinstance(path, Path)
+
+    if not args.once and not args.plain and sys.stdout.isatty():
+        from flightapp.tui.app import DashboardApp
+        from flightapp.tui.source import SocketSource
+
+        role = "operator" if args.operator else "monitor"
+        app = DashboardApp(SocketSource(path, role), title=f"flightapp monitor {path.name}")
+        code = app.run()
+        return EXIT_OK if code is None else code
 
     async def go() -> int:
         reader, writer = await asyncio.open_unix_connection(str(path), limit=1 << 22)
@@ -465,6 +524,116 @@ def _run_monitor(args: argparse.Namespace) -> int:
         return EXIT_OK
 
 
+# ----------------------------------------------------------------------------- replay / report
+
+
+def _add_replay(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "replay",
+        help="play a flight log through the dashboard (space pause, + / - speed)",
+        description="Replay a recorded flight (.mcap) in the operator dashboard: its /control and "
+        "/event records become the snapshots the dashboard shows. Keys: space pause, + / - speed, "
+        "left / right 10 s, q quit.",
+    )
+    p.add_argument("log", metavar="LOG.mcap")
+    p.add_argument(
+        "--speed", type=float, default=1.0, metavar="K", help="K x real time (default 1)"
+    )
+    p.set_defaults(run=_run_replay)
+
+
+def _run_replay(args: argparse.Namespace) -> int:
+    import math
+    from pathlib import Path
+
+    log_path = Path(args.log)
+    if not log_path.is_file():
+        print(f"flightapp: {log_path}: no such flight log", file=sys.stderr)
+        return EXIT_INVALID
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        print(f"flightapp: --speed must be a finite K > 0, got {args.speed}", file=sys.stderr)
+        return EXIT_INVALID
+    if not sys.stdout.isatty():
+        print("flightapp replay: needs a terminal (the dashboard)", file=sys.stderr)
+        return EXIT_INVALID
+    from flightapp.tui.app import DashboardApp
+    from flightapp.tui.replay import ReplayLog, ReplaySource
+
+    try:
+        log = ReplayLog(log_path)
+    except (ValueError, OSError) as e:
+        print(f"flightapp: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    app = DashboardApp(ReplaySource(log, speed=args.speed), title=f"replay {log_path.name}")
+    code = app.run()
+    return EXIT_OK if code is None else code
+
+
+def _add_report(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "report",
+        help="write a Markdown report of a flight log (summary, events, Fig. 5 plot)",
+        description="Write a short Markdown report of a flight log: the summary figures, the "
+        "events, and the paper's Fig. 5 panels as a PNG beside the report.",
+    )
+    p.add_argument("log", metavar="LOG.mcap")
+    p.add_argument(
+        "-o", "--output", default=None, metavar="REPORT.md", help="default: LOG with .md"
+    )
+    p.set_defaults(run=_run_report)
+
+
+def _run_report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from flightapp.report.markdown import write_report
+
+    log_path = Path(args.log)
+    if not log_path.is_file():
+        print(f"flightapp: {log_path}: no such flight log", file=sys.stderr)
+        return EXIT_INVALID
+    out = Path(args.output) if args.output else log_path.with_suffix(".md")
+    try:
+        write_report(log_path, out)
+    except (ValueError, OSError) as e:
+        print(f"flightapp: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    print(out)
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------------------------------ mocap
+
+
+def _add_mocap(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "mocap",
+        help="live view of the mission's motion-capture stream (until Ctrl-C)",
+        description="Per body: pose, rate, latency, dropouts; bar tilt and each vehicle's distance to "
+        "its attachment point vs its cable. Exit 0 frames seen, 1 none, 2 invalid.",
+    )
+    add_mission_arguments(p)
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument(
+        "--sim", action="store_true", help="SITL wire format on 127.0.0.1 (next to `flightapp sim`)"
+    )
+    p.add_argument("--port", type=int, default=None, help="override the local UDP port")
+    p.add_argument("--no-tui", action="store_true", help="plain text once a second")
+    p.set_defaults(run=_run_mocap)
+
+
+def _run_mocap(args: argparse.Namespace) -> int:
+    from flightapp.config import ConfigError, load_mission
+    from flightapp.mocap.liveview import run_liveview
+
+    try:
+        mission = load_mission(args.mission, args.overrides)
+    except ConfigError as e:
+        _print_config_error(e)
+        return EXIT_INVALID
+    return run_liveview(mission, args)
+
+
 # ------------------------------------------------------------------------------------------- main
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None], ...] = (
@@ -474,6 +643,9 @@ _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]],
     _add_plot,
     _add_abort,
     _add_monitor,
+    _add_replay,
+    _add_report,
+    _add_mocap,
 )
 
 

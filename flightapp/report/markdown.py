@@ -1,0 +1,133 @@
+"""`flightapp report LOG.mcap [-o report.md]`: a short Markdown report of a flight log — the summary
+figures (the /summary record), the events (/event), and the paper's Fig. 5 panels
+(flightapp.report.plot.plot_flight) as a PNG beside the report, linked from it."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from flightapp.log.flightlog import read_log
+
+
+def _mission_name(path: Path) -> str | None:
+    try:
+        from mcap.reader import make_reader
+
+        with open(path, "rb") as fh:
+            for md in make_reader(fh).iter_metadata():
+                if md.name == "flightapp":
+                    return md.metadata.get("mission")
+    except Exception:  # truncated log (a crashed writer): no summary section to read
+        return None
+    return None
+
+
+def _f(x: Any, spec: str, unit: str = "", scale: float = 1.0) -> str:
+    if x is None or not isinstance(x, int | float) or not math.isfinite(x):
+        return "—"
+    return f"{scale * x:{spec}}{(' ' + unit) if unit else ''}"
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def render_report(
+    log_path: Path,
+    summary: dict[str, Any] | None,
+    events: list[dict[str, Any]],
+    figure: str | None,
+    figure_error: str | None = None,
+    mission: str | None = None,
+) -> str:
+    lines = [f"# Flight report: {mission or log_path.stem}", "", f"Log: `{log_path}`", ""]
+    lines += ["## Summary", ""]
+    if summary is None:
+        lines += [
+            "No `/summary` record: the flight did not end cleanly (the log stops where the "
+            "writer stopped).",
+            "",
+        ]
+    else:
+        if summary.get("completed"):
+            outcome = "**COMPLETED**"
+        elif summary.get("aborted"):
+            outcome = f"**ABORTED**: {summary.get('abort_reason')}"
+        else:
+            outcome = f"**NOT COMPLETED**: {summary.get('abort_reason')}"
+        lines += [
+            "| figure | value |",
+            "|---|---|",
+            f"| outcome | {_cell(outcome)} |",
+            f"| duration | {_f(summary.get('duration_s'), '.1f', 's')} |",
+            f"| bar position error, RMS over the plan | "
+            f"{_f(summary.get('bar_pos_err_rms_m'), '.2f', 'cm', 100.0)} |",
+            f"| bar position error, final | "
+            f"{_f(summary.get('bar_pos_err_final_m'), '.2f', 'cm', 100.0)} |",
+            f"| bar yaw error, final | {_f(summary.get('bar_yaw_err_final_deg'), '.2f', 'deg')} |",
+        ]
+        tmin = summary.get("tension_min_N") or {}
+        tmax = summary.get("tension_max_N") or {}
+        for vid in tmin:
+            lines.append(
+                f"| tension {_cell(str(vid))}, min / max over the plan | "
+                f"{_f(tmin.get(vid), '.1f')} / {_f(tmax.get(vid), '.1f', 'N')} |"
+            )
+        lines.append("")
+    lines += ["## Events", ""]
+    if not events:
+        lines += ["(none recorded)", ""]
+    else:
+        lines += ["| t [s] | kind | event |", "|---:|---|---|"]
+        for e in events:
+            lines.append(
+                f"| {_f(e.get('t'), '.2f')} | {_cell(str(e.get('kind', '')))} | "
+                f"{_cell(str(e.get('text', '')))} |"
+            )
+        lines.append("")
+    lines += ["## Fig. 5", ""]
+    if figure is not None:
+        lines += [
+            "Bar position and attitude, each vehicle's position and control input, the integral "
+            "terms and the estimated tensions (`flightapp plot`).",
+            "",
+            f"![Fig. 5 panels]({figure})",
+            "",
+        ]
+    else:
+        lines += [f"No figure: {figure_error}", ""]
+    return "\n".join(lines)
+
+
+def write_report(log_path: Path, out: Path) -> Path:
+    """Write the report to `out` and the figure to `out` with .png; returns `out`."""
+    summary: dict[str, Any] | None = None
+    events: list[dict[str, Any]] = []
+    n = 0
+    for rec in read_log(log_path, topics={"/summary", "/event"}):
+        n += 1
+        if rec.topic == "/summary":
+            summary = rec.data
+        else:
+            events.append(rec.data)
+    if summary is not None and len(summary.get("events") or []) > len(events):
+        events = list(summary["events"])  # complete, where the log's last /event records are not
+    if n == 0:
+        raise ValueError(f"{log_path}: no /event or /summary records (is it a flightapp log?)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig_path = out.with_suffix(".png")
+    figure: str | None = None
+    figure_error = None
+    try:
+        from flightapp.report.plot import plot_flight
+
+        plot_flight(log_path, fig_path)
+        figure = os.path.relpath(fig_path, out.parent)
+    except ValueError as e:  # no control cycles: the flight never armed
+        figure_error = str(e)
+    text = render_report(log_path, summary, events, figure, figure_error, _mission_name(log_path))
+    out.write_text(text + "\n")
+    return out

@@ -1,0 +1,200 @@
+"""Replay: a flight log's /control and /event records as FlightSnapshots, played through the
+dashboard. One recorded SITL flight (the hover mission, plan shortened, lockstep time) and one small
+synthetic log with the operator's commands in it."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from flightapp.log.flightlog import FlightLogWriter, read_log
+from flightapp.tui.app import DashboardApp
+from flightapp.tui.replay import ReplayLog, ReplaySource
+from tests.tui.served import screen_text
+
+
+def _control(t: float, phase: str, *, plan_t: float | None = None, sat: bool = False) -> Any:
+    """A /control record shaped like the runtime's (flightapp.runtime.app._control_record)."""
+    return {
+        "t": 1000.0 + t,
+        "phase": phase,
+        "frame": int(100 * t),
+        "latency_s": 0.002 if t < 5 else 0.004,
+        "bar": {"p": [0.1, 0.0, 1.0], "v": [0, 0, 0], "n": [1.0, 0.0, 0.0], "w": [0, 0, 0]},
+        "vehicles": [
+            {"p": [1.0, 0.0, 2.3], "v": [0, 0, 0], "r": [0, 0, 1]},
+            {"p": [-1.0, 0.0, 2.3], "v": [0, 0, 0], "r": [0, 0, 1]},
+        ],
+        "setpoints": [
+            {
+                "q": [1, 0, 0, 0],
+                "thrust": 0.5,
+                "thrust_n": 29.0,
+                "tilt": 0.05,
+                "tilt_limited": sat,
+                "thrust_saturated": False,
+            },
+            {
+                "q": [1, 0, 0, 0],
+                "thrust": 0.6,
+                "thrust_n": 41.0,
+                "tilt": 0.02,
+                "tilt_limited": False,
+                "thrust_saturated": False,
+            },
+        ],
+        "ref": {"p": [0.0, 0.0, 1.0], "yaw": 0.0, "load": 1.0},
+        "u": [0.0] * 6,
+        "xi": [0.01, -0.02],
+        "tensions": [7.0, 7.5],
+        "err": {"p": [0.1, 0.0, 0.0], "yaw": 0.0},
+        "saturation": [
+            {"x": False, "y": False, "z": False, "i": False},
+            {"x": False, "y": False, "z": False, "i": False},
+        ],
+        "plan_t": plan_t,
+    }
+
+
+@pytest.fixture
+def synthetic_log(tmp_path: Path) -> Path:
+    path = tmp_path / "20260101-120000-synthetic.mcap"
+    w = FlightLogWriter(path, metadata={"mission": "synthetic", "sim": "True"})
+    events = [
+        (0.0, "phase", "connect"),
+        (1.0, "info", "preflight passed: waiting for the operator's confirmation"),
+        (3.0, "command", "confirm (from ipc operator)"),
+        (3.0, "command", "take-off confirmed by the operator"),
+        (4.0, "safe", "both vehicles armed"),
+        (6.0, "command", "hold (from ipc operator)"),
+        (8.0, "command", "resume (from ipc operator)"),
+        (10.0, "command", "abort (from ipc operator)"),
+        (10.0, "fault", "abort: operator abort (from ipc operator)"),
+        (12.0, "safe", "both vehicles disarmed"),
+    ]
+    controls = [(4.0 + 0.5 * k, "plan") for k in range(13)]  # 4.0 .. 10.0
+    recs = [(t, "/event", {"t": t, "kind": k, "text": x}) for t, k, x in events] + [
+        (t, "/control", _control(t, ph, plan_t=t - 4.0, sat=(t == 9.0))) for t, ph in controls
+    ]
+    for t, topic, payload in sorted(recs, key=lambda r: r[0]):
+        w.write(topic, t, payload)
+    w.write("/summary", 12.0, {"tension_min_N": {"astec": 7.0, "tarot": 7.5}})
+    w.close()
+    return path
+
+
+def test_replay_states_follow_the_recorded_events(synthetic_log: Path) -> None:
+    log = ReplayLog(synthetic_log)
+    assert log.mission == "synthetic"
+    assert log.vehicle_ids == ("astec", "tarot")
+    s = log.snapshot_at(2.0)
+    assert s.awaiting_confirmation
+    assert not s.armed_any
+    assert s.bar_position is None  # no control cycle yet
+    assert s.phase == "connect"
+    s = log.snapshot_at(5.0)
+    assert not s.awaiting_confirmation
+    assert s.armed_any
+    assert (s.safety_state, s.phase, s.plan_t) == ("OK", "plan", 1.0)
+    assert s.position_error_m == pytest.approx(0.1)
+    assert s.tensions_n == (7.0, 7.5)
+    assert s.vehicles[1].xi == pytest.approx(-0.02)
+    assert s.vehicles[0].tilt_deg == pytest.approx(math.degrees(0.05))
+    assert s.latency_ms_p50 == pytest.approx(2.0)
+    assert s.mocap_rate_hz == pytest.approx(100.0)
+    assert s.step == ""
+    assert s.vehicles[0].heartbeat_age_s is None
+    assert math.isnan(s.tension_limits_n[0])
+    s = log.snapshot_at(7.0)
+    assert (s.safety_state, s.safety_reason, s.holding) == ("HOLD", "operator hold", True)
+    s = log.snapshot_at(9.2)
+    assert s.safety_state == "WARN"
+    assert s.safety_reason == "astec: tilt limited"
+    assert s.latency_ms_max == pytest.approx(4.0)
+    s = log.snapshot_at(11.0)
+    assert (s.safety_state, s.safety_reason) == ("ABORT", "operator abort (from ipc operator)")
+    assert s.armed_any
+    assert s.events[0] == (10.0, "fault", "abort: operator abort (from ipc operator)")
+    assert not s.done
+    s = log.snapshot_at(log.t_end)
+    assert s.done
+    assert not s.armed_any
+    assert s.events[0][2] == "both vehicles disarmed"
+
+
+def test_replay_of_a_recorded_sitl_flight(sitl_log: Path) -> None:
+    log = ReplayLog(sitl_log)
+    assert log.mission == "hover"
+    assert log.vehicle_ids == ("astec", "tarot")
+    # the plan's cycles: the converter gives what the log says
+    plan = [(t, d) for t, d in zip(log.times, log.control, strict=True) if d["phase"] == "plan"]
+    assert len(plan) > 100
+    t, d = plan[len(plan) // 2]
+    s = log.snapshot_at(t)
+    assert s.phase == "plan"
+    assert s.armed_any
+    assert s.safety_state in ("OK", "WARN")
+    assert s.position_error_m == pytest.approx(float(np.linalg.norm(d["err"]["p"])))
+    assert s.bar_position == pytest.approx(tuple(d["bar"]["p"]))
+    assert s.reference_position == pytest.approx((0.0, 0.0, 1.0), abs=1e-6)
+    assert s.tensions_n is not None
+    assert all(x > 0 for x in s.tensions_n)
+    assert all(v.position is not None and v.position[2] > 1.0 for v in s.vehicles)
+    assert s.vehicles[1].thrust == pytest.approx(d["setpoints"][1]["thrust"])
+    # the events as the flight wrote them, newest first
+    n_events = sum(1 for r in read_log(sitl_log, {"/event"}) if r.t <= t)
+    assert len(s.events) == min(50, n_events)
+    assert s.events[0][1] == "phase"
+    assert s.events[0][2].startswith("plan:")
+    # before take-off: nothing armed; at the end: landed, disarmed, done
+    assert not log.snapshot_at(1.0).armed_any
+    end = log.snapshot_at(log.t_end)
+    assert end.done
+    assert end.safety_state == "LANDING"
+    assert not end.armed_any
+
+
+def test_replay_plays_through_the_dashboard(sitl_log: Path) -> None:
+    async def main() -> None:
+        log = ReplayLog(sitl_log)
+        src = ReplaySource(log, speed=1.0)
+        plan_start = next(
+            t for t, d in zip(log.times, log.control, strict=True) if d["phase"] == "plan"
+        )
+        src.t = plan_start
+        app = DashboardApp(src)
+        async with app.run_test(size=(130, 42)) as pilot:
+            await pilot.pause(0.3)
+            t0 = src.t
+            assert t0 > plan_start  # playing
+            await pilot.press("space")
+            paused_at = src.t
+            await pilot.pause(0.3)
+            assert src.paused
+            assert src.t == paused_at
+            text = screen_text(app.export_screenshot())
+            assert "REPLAY" in text
+            assert "replay PAUSED x1" in text
+            assert "phase plan" in text
+            assert "flying the plan" in text  # the event log
+            await pilot.press("plus", "plus")
+            assert src.speed == 4.0
+            await pilot.press("minus")
+            assert src.speed == 2.0
+            await pilot.press("right")
+            assert src.t == pytest.approx(paused_at + 10.0)
+            await pilot.press("space")
+            await pilot.pause(0.3)
+            assert src.t > paused_at + 10.0 + 0.2  # playing again, at 2x
+            await pilot.press("a", "h")  # a replay commands nothing
+            assert (await src.command("abort"))["accepted"] is False
+            await pilot.press("q")  # a replay always quits
+            await pilot.pause(0.1)
+            assert not app.is_running
+
+    asyncio.run(main())

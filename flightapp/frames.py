@@ -92,18 +92,24 @@ def rot_to_quat(R: FloatArray) -> FloatArray:
 
 def thrust_dir_yaw_to_rot(r: FloatArray, yaw: float) -> FloatArray:
     """Body orientation whose body z axis is the thrust direction r and whose heading is `yaw`
-    (same frame as r). The body x axis is the heading projected orthogonally to r."""
-    r = np.asarray(r, dtype=float)
-    r = r / np.linalg.norm(r)
-    heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    y_b = np.cross(r, heading)
-    ny = np.linalg.norm(y_b)
-    if ny < 1e-9:  # thrust horizontal along the heading: degenerate, pick any orthogonal axis
-        y_b = np.cross(r, np.array([0.0, 0.0, 1.0]))
-        ny = np.linalg.norm(y_b)
-    y_b = y_b / ny
-    x_b = np.cross(y_b, r)
-    return np.column_stack([x_b, y_b, r])
+    (same frame as r). The body x axis is the heading projected orthogonally to r.
+
+    Plain float arithmetic: it runs twice per control cycle, and numpy's cross/norm on 3-vectors
+    cost ~40 us per call in overhead."""
+    rx, ry, rz = float(r[0]), float(r[1]), float(r[2])
+    nr = math.sqrt(rx * rx + ry * ry + rz * rz)
+    rx, ry, rz = rx / nr, ry / nr, rz / nr
+    hx, hy = math.cos(yaw), math.sin(yaw)
+    # y_b = r x heading, heading = (hx, hy, 0)
+    yx, yy, yz = -rz * hy, rz * hx, rx * hy - ry * hx
+    ny = math.sqrt(yx * yx + yy * yy + yz * yz)
+    if ny < 1e-9:  # thrust horizontal along the heading: degenerate, use r x e3
+        yx, yy, yz = ry, -rx, 0.0
+        ny = math.sqrt(yx * yx + yy * yy)
+    yx, yy, yz = yx / ny, yy / ny, yz / ny
+    # x_b = y_b x r
+    xx, xy, xz = yy * rz - yz * ry, yz * rx - yx * rz, yx * ry - yy * rx
+    return np.array([[xx, yx, rx], [xy, yy, ry], [xz, yz, rz]])
 
 
 def rot_enu_flu_to_ned_frd(R_enu_flu: FloatArray) -> FloatArray:

@@ -141,7 +141,9 @@ class FlightController:
                 )
             )
         tensions = M.tensions(z, out.u_world, self.cfg.params)
-        cables = tuple(float(np.linalg.norm(M.cable_vector(z, self.cfg.params, i))) for i in (0, 1))
+        cables = tuple(
+            math.sqrt(float(q @ q)) for q in (M.cable_vector(z, self.cfg.params, i) for i in (0, 1))
+        )
         n = est.n
         targets = vehicle_reference_positions(self.cfg.params, ref)
         verr = tuple(

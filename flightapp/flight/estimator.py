@@ -137,7 +137,7 @@ class MocapEstimator:
                 self._axis.update(n, t)
                 if prev is not None:
                     # keep the filtered axis on the sphere
-                    self._axis.x = self._axis.x / float(np.linalg.norm(self._axis.x))
+                    self._axis.x = self._axis.x / math.sqrt(float(self._axis.x @ self._axis.x))
 
     def estimate(self, t: float) -> StateEstimate:
         bodies = []
@@ -155,10 +155,10 @@ class MocapEstimator:
             f = self._pos[k]
             bodies.append(BodyEstimate(f.x.copy(), f.v.copy(), rot, age, True))
         n = self._axis.x.copy()
-        nn = float(np.linalg.norm(n))
+        nn = math.sqrt(float(n @ n))
         n = n / nn if nn > 0 else np.array([1.0, 0.0, 0.0])
         ndot = self._axis.v - (self._axis.v @ n) * n
-        omega = np.cross(n, ndot)
+        omega = M.cross(n, ndot)
         return StateEstimate(
             t=t,
             bar=bodies[0],

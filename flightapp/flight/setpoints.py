@@ -42,7 +42,7 @@ def limit_tilt(direction: FloatArray, max_tilt: float) -> tuple[FloatArray, bool
     if cz >= math.cos(max_tilt):
         return direction, False
     h = direction[:2]
-    hn = float(np.hypot(h[0], h[1]))
+    hn = math.hypot(float(h[0]), float(h[1]))
     if hn < 1e-12:  # pointing straight down: no horizontal hint, fall back to vertical
         return np.array([0.0, 0.0, 1.0]), True
     s = math.sin(max_tilt)
@@ -61,7 +61,7 @@ def force_to_setpoint(
 ) -> AttitudeThrustSetpoint:
     """Convert the force u_i of eq. 12-14 (plus feedforward) into an attitude + thrust setpoint."""
     u = np.asarray(u_world, dtype=float)
-    un = float(np.linalg.norm(u))
+    un = math.sqrt(float(u @ u))
     if un < 1e-9 or not np.all(np.isfinite(u)):
         direction = np.array([0.0, 0.0, 1.0])
         limited = True

@@ -124,6 +124,7 @@ def run_app(
     sets = [
         f"vehicles[0].link.url=udpin://127.0.0.1:{p0}",
         f"vehicles[1].link.url=udpin://127.0.0.1:{p1}",
+        "mocap.system=sim",  # the probe speaks the SITL wire format
         f"mocap.port={m}",
         f"mocap.rate_hz={rate:g}",
         "mocap.listen=127.0.0.1",

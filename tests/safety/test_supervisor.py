@@ -223,3 +223,18 @@ def test_an_unanswered_hold_becomes_a_controlled_landing() -> None:
     assert d.response == Response.LAND
     assert d.rule == "hold_timeout"
     assert "without the operator" in d.cause
+
+
+def test_docs_safety_table_is_generated_from_the_rules() -> None:
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    r = subprocess.run(
+        [sys.executable, str(root / "tools" / "gen_safety_table.py"), "--check"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr

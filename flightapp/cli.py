@@ -634,6 +634,69 @@ def _run_mocap(args: argparse.Namespace) -> int:
     return run_liveview(mission, args)
 
 
+# -------------------------------------------------------------------------------------- calibrate
+
+
+def _add_calibrate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="fit each vehicle's thrust model from a hover flight log (optionally write it back)",
+        description="From the steady windows of a flight log, the force each vehicle produced "
+        "(Newton on the vehicle, with the cable tension while the bar is carried) against the throttle "
+        "sent: a least-squares fit of F = F_max ((1 - a) t + a t^2). With one load level only F_max is "
+        "fitted, at the configured curve. --write rewrites the vehicles' thrust lines of the config.",
+    )
+    p.add_argument("log", metavar="LOG.mcap")
+    add_mission_arguments(p)
+    p.add_argument(
+        "--write", action="store_true", help="write the result into the mission's config file"
+    )
+    p.set_defaults(run=_run_calibrate)
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from flightapp.config import ConfigError, load_mission
+    from flightapp.field.calibrate import calibrate, write_back
+
+    try:
+        mission = load_mission(args.mission, args.overrides)
+    except ConfigError as e:
+        _print_config_error(e)
+        return EXIT_INVALID
+    log_path = Path(args.log)
+    if not log_path.is_file():
+        print(f"flightapp: {log_path}: no such flight log", file=sys.stderr)
+        return EXIT_INVALID
+    tms = mission.thrust_models()
+    try:
+        results = calibrate(
+            mission.system_params(), mission.vehicle_ids, log_path, (tms[0].curve, tms[1].curve)
+        )
+    except ValueError as e:
+        print(f"flightapp: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    for cal, tm in zip(results, tms, strict=True):
+        pts = ", ".join(
+            f"{p.phase}: t {p.throttle:.3f} -> {p.force_n:.1f} N ({p.samples})" for p in cal.points
+        )
+        what = "F_max and curve" if cal.fitted_curve else "F_max (one load level: curve kept)"
+        print(
+            f"{cal.vehicle_id}: max_thrust_n {tm.max_thrust:.2f} -> {cal.max_thrust_n:.2f}, curve {tm.curve:.3f} -> "
+            f"{cal.curve:.3f} ({what}; rms {cal.residual_rms_n:.2f} N; {pts})"
+        )
+    if args.write:
+        target = mission.config_path or mission.path
+        try:
+            write_back(target, results)
+        except ValueError as e:
+            print(f"flightapp: {e}", file=sys.stderr)
+            return EXIT_FAILED
+        print(f"written to {target}")
+    return EXIT_OK
+
+
 # ------------------------------------------------------------------------------------------- main
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None], ...] = (
@@ -646,6 +709,7 @@ _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]],
     _add_replay,
     _add_report,
     _add_mocap,
+    _add_calibrate,
 )
 
 

@@ -737,6 +737,10 @@ class SimConfig(Strict):
     mocap_latency_s: NonNegative = Field(0.002, description="capture -> send delay [s]")
     disturbances: list[SimDisturbance] = Field(default_factory=list)
     faults: list[SimFault] = Field(default_factory=list)
+    thrust_scale: tuple[Positive, Positive] = Field(
+        (1.0, 1.0),
+        description="the simulated vehicles' true max thrust / the configured one (per vehicle)",
+    )
 
 
 # ----------------------------------------------------------------------------------- documents

@@ -18,6 +18,7 @@ from flightapp.clock import Clock
 from flightapp.config.loader import Mission
 from flightapp.config.schema import SimFault
 from flightapp.core.model import STATE_DIM
+from flightapp.core.thrust import ThrustModel
 from flightapp.sim.autopilot import (
     AutopilotConfig,
     DropLink,
@@ -107,7 +108,10 @@ class SimWorld:
         simc = cfg.sim
         self.seed = seed if seed is not None else (simc.seed if simc is not None else 0)
         k_r = k_r_actual or (gains[0].k_r, gains[1].k_r)
-        vcfg = tuple(SimVehicleConfig(thrust=tms[i], k_r=k_r[i]) for i in (0, 1))
+        # the airframes' true thrust may differ from the configured model (calibration tests)
+        scale = simc.thrust_scale if simc is not None else (1.0, 1.0)
+        true_tms = tuple(ThrustModel(tms[i].max_thrust * scale[i], tms[i].curve) for i in (0, 1))
+        vcfg = tuple(SimVehicleConfig(thrust=true_tms[i], k_r=k_r[i]) for i in (0, 1))
         wcfg = WorldConfig(
             params=params, vehicles=(vcfg[0], vcfg[1]), bar_length=cfg.bar.length, seed=self.seed
         )

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -39,6 +40,35 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _print_config_error(err: Exception) -> None:
     print(f"flightapp: {err}", file=sys.stderr)
+
+
+def _load_mission(args: argparse.Namespace, with_gains: bool = True) -> Any:
+    """The mission of a command, or None after printing why it is invalid (the caller exits 2).
+    with_gains: also design the per-vehicle gains, which can fail on degenerate parameters."""
+    from flightapp.config import ConfigError, load_mission
+
+    try:
+        mission = load_mission(args.mission, args.overrides)
+        if with_gains:
+            mission.gains()
+    except ConfigError as e:
+        _print_config_error(e)
+        return None
+    except (ValueError, ArithmeticError) as e:
+        print(f"flightapp: {args.mission}: {e}", file=sys.stderr)
+        return None
+    return mission
+
+
+def _existing_log(path: str) -> Any:
+    """The flight log's Path, or None after saying it does not exist."""
+    from pathlib import Path
+
+    log_path = Path(path)
+    if not log_path.is_file():
+        print(f"flightapp: {log_path}: no such flight log", file=sys.stderr)
+        return None
+    return log_path
 
 
 # ------------------------------------------------------------------------------------------ check
@@ -176,22 +206,14 @@ def _run_fly(args: argparse.Namespace) -> int:
     import logging
     from pathlib import Path
 
-    from flightapp.config import ConfigError, load_mission
-
     if not args.sim and (args.yes or args.auto_ports or args.speed is not None):
         print("flightapp: --yes, --auto-ports and --speed are for --sim only", file=sys.stderr)
         return EXIT_INVALID
     if args.speed is not None and not args.speed > 0:
         print(f"flightapp: --speed must be > 0, got {args.speed}", file=sys.stderr)
         return EXIT_INVALID
-    try:
-        mission = load_mission(args.mission, args.overrides)
-        mission.gains()
-    except ConfigError as e:
-        _print_config_error(e)
-        return EXIT_INVALID
-    except (ValueError, ArithmeticError) as e:
-        print(f"flightapp: {args.mission}: {e}", file=sys.stderr)
+    mission = _load_mission(args)
+    if mission is None:
         return EXIT_INVALID
     if mission.plan is None:
         print(f"flightapp: {mission.path}: the mission has no plan to fly", file=sys.stderr)
@@ -286,16 +308,8 @@ def _run_sim(args: argparse.Namespace) -> int:
     import asyncio
     import contextlib
 
-    from flightapp.config import ConfigError, load_mission
-
-    try:
-        mission = load_mission(args.mission, args.overrides)
-        mission.gains()
-    except ConfigError as e:
-        _print_config_error(e)
-        return EXIT_INVALID
-    except (ValueError, ArithmeticError) as e:
-        print(f"flightapp: {args.mission}: {e}", file=sys.stderr)
+    mission = _load_mission(args)
+    if mission is None:
         return EXIT_INVALID
     simc = mission.config.sim
     speed = args.speed if args.speed is not None else (simc.speed if simc is not None else 1.0)
@@ -367,9 +381,8 @@ def _run_plot(args: argparse.Namespace) -> int:
 
     from flightapp.report.plot import plot_flight
 
-    log_path = Path(args.log)
-    if not log_path.is_file():
-        print(f"flightapp: {log_path}: no such flight log", file=sys.stderr)
+    log_path = _existing_log(args.log)
+    if log_path is None:
         return EXIT_INVALID
     out = Path(args.output) if args.output else log_path.with_suffix(".png")
     try:
@@ -544,11 +557,9 @@ def _add_replay(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
 
 def _run_replay(args: argparse.Namespace) -> int:
     import math
-    from pathlib import Path
 
-    log_path = Path(args.log)
-    if not log_path.is_file():
-        print(f"flightapp: {log_path}: no such flight log", file=sys.stderr)
+    log_path = _existing_log(args.log)
+    if log_path is None:
         return EXIT_INVALID
     if not (math.isfinite(args.speed) and args.speed > 0):
         print(f"flightapp: --speed must be a finite K > 0, got {args.speed}", file=sys.stderr)
@@ -588,9 +599,8 @@ def _run_report(args: argparse.Namespace) -> int:
 
     from flightapp.report.markdown import write_report
 
-    log_path = Path(args.log)
-    if not log_path.is_file():
-        print(f"flightapp: {log_path}: no such flight log", file=sys.stderr)
+    log_path = _existing_log(args.log)
+    if log_path is None:
         return EXIT_INVALID
     out = Path(args.output) if args.output else log_path.with_suffix(".md")
     try:
@@ -623,13 +633,10 @@ def _add_mocap(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def _run_mocap(args: argparse.Namespace) -> int:
-    from flightapp.config import ConfigError, load_mission
     from flightapp.mocap.liveview import run_liveview
 
-    try:
-        mission = load_mission(args.mission, args.overrides)
-    except ConfigError as e:
-        _print_config_error(e)
+    mission = _load_mission(args, with_gains=False)
+    if mission is None:
         return EXIT_INVALID
     return run_liveview(mission, args)
 
@@ -655,19 +662,14 @@ def _add_calibrate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
 
 
 def _run_calibrate(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
-    from flightapp.config import ConfigError, load_mission
     from flightapp.field.calibrate import calibrate, write_back
 
-    try:
-        mission = load_mission(args.mission, args.overrides)
-    except ConfigError as e:
-        _print_config_error(e)
+    mission = _load_mission(args, with_gains=False)
+    if mission is None:
         return EXIT_INVALID
-    log_path = Path(args.log)
-    if not log_path.is_file():
-        print(f"flightapp: {log_path}: no such flight log", file=sys.stderr)
+    log_path = _existing_log(args.log)
+    if log_path is None:
         return EXIT_INVALID
     tms = mission.thrust_models()
     try:

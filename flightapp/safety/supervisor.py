@@ -144,6 +144,20 @@ def _fence(margin_of: Callable[[Limits], float]) -> Condition:
     return cond
 
 
+def _mocap_older(limit_of: Callable[[Limits], float], what: str) -> Condition:
+    """Any body's mocap (bar or a vehicle) older than a limit, in flight."""
+
+    def cond(o: Observations, lim: Limits) -> str | None:
+        if not o.airborne:
+            return None
+        limit = limit_of(lim)
+        if o.bar_mocap_age_s > limit:
+            return f"{what}: bar {o.bar_mocap_age_s * 1e3:.0f} ms old"
+        return _any_vehicle(o, lambda v: v.mocap_age_s > limit, what)
+
+    return cond
+
+
 def _zero(_: Limits) -> float:
     return 0.0
 
@@ -154,18 +168,7 @@ RULES: tuple[Rule, ...] = (
         "mocap_lost",
         Response.AUTOLAND,
         _zero,
-        lambda o, lim: (
-            (
-                f"mocap lost: bar {o.bar_mocap_age_s:.2f} s"
-                if o.airborne and o.bar_mocap_age_s > lim.mocap_lost_s
-                else None
-            )
-            or (
-                _any_vehicle(o, lambda v: v.mocap_age_s > lim.mocap_lost_s, "mocap lost")
-                if o.airborne
-                else None
-            )
-        ),
+        _mocap_older(lambda lim: lim.mocap_lost_s, "mocap lost"),
         "a body's mocap older than mocap_lost_s",
     ),
     Rule(
@@ -383,18 +386,7 @@ RULES: tuple[Rule, ...] = (
         "mocap_late",
         Response.WARN,
         _zero,
-        lambda o, lim: (
-            (
-                f"bar mocap {o.bar_mocap_age_s * 1e3:.0f} ms old"
-                if o.airborne and o.bar_mocap_age_s > lim.mocap_warn_s
-                else None
-            )
-            or (
-                _any_vehicle(o, lambda v: v.mocap_age_s > lim.mocap_warn_s, "mocap late")
-                if o.airborne
-                else None
-            )
-        ),
+        _mocap_older(lambda lim: lim.mocap_warn_s, "mocap late"),
         "a body's mocap older than mocap_warn_s (the estimator predicts)",
     ),
     Rule(

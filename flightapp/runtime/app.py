@@ -223,6 +223,20 @@ class FlightRuntime:
 
     # -- the program --------------------------------------------------------------------------
     async def run(self) -> FlightSummary:
+        # what a replay needs to show the flight as it was (docs/runtime.md, "Flight log")
+        self.record(
+            "/flight",
+            {
+                "mission": self.mission.name,
+                "vehicle_ids": [v.vid for v in self.vehicles],
+                "backends": [v.link.settings.backend.value for v in self.vehicles],
+                "flavours": [v.flavour.value for v in self.vehicles],
+                "tension_limits_n": list(self.tension_limits),
+                "bar_mass_config_kg": self.params.m,
+                "m_hat_kg": self.ctrl_cfg.m_hat,
+                "cable_lengths_m": [vp.cable_length for vp in self.params.vehicles],
+            },
+        )
         try:
             async with asyncio.TaskGroup() as tg:
                 for v in self.vehicles:

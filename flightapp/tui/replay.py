@@ -66,6 +66,7 @@ class ReplayLog:
         self.events: list[tuple[float, str, str]] = []
         self.summary: dict[str, Any] | None = None
         self._summary_t: float | None = None
+        self.flight: dict[str, Any] | None = None  # the /flight start record
         for rec in read_log(self.path):
             if rec.topic == "/control":
                 self.times.append(rec.t)
@@ -76,6 +77,8 @@ class ReplayLog:
             elif rec.topic == "/summary":
                 self.summary = rec.data
                 self._summary_t = rec.t
+            elif rec.topic == "/flight":  # the start-of-flight record (older logs have none)
+                self.flight = rec.data
         if self.summary is not None and self.summary.get("events"):
             # the summary lists every event of the flight; the log's last /event records can be
             # missing (written after the logger stopped), so it is the authority when present
@@ -85,8 +88,8 @@ class ReplayLog:
         if not self.times and not self.events:
             raise ValueError(f"{self.path}: no /control or /event records in this log")
         self._event_times = [e[0] for e in self.events]
-        ids: list[str] = []
-        if self.summary is not None:
+        ids: list[str] = list((self.flight or {}).get("vehicle_ids") or [])
+        if not ids and self.summary is not None:
             ids = list((self.summary.get("tension_min_N") or {}).keys())
         self.vehicle_ids = (ids[0], ids[1]) if len(ids) == 2 else ("vehicle 1", "vehicle 2")
         ends = [*self.times[-1:], *self._event_times[-1:]]
@@ -95,6 +98,10 @@ class ReplayLog:
         starts = [*self.times[:1], *self._event_times[:1]]
         self.t_start = min(starts)
         self.t_end = max(ends)
+
+    def _tension_limits(self) -> tuple[float, float]:
+        lim = (self.flight or {}).get("tension_limits_n")
+        return (float(lim[0]), float(lim[1])) if lim else (math.nan, math.nan)
 
     def snapshot_at(self, t: float) -> FlightSnapshot:
         i = bisect.bisect_right(self.times, t) - 1
@@ -173,8 +180,8 @@ class ReplayLog:
             vehicles.append(
                 VehicleSnapshot(
                     vehicle_id=self.vehicle_ids[j],
-                    backend="",
-                    flavour="",
+                    backend=str(((self.flight or {}).get("backends") or ["", ""])[j]),
+                    flavour=str(((self.flight or {}).get("flavours") or ["", ""])[j]),
                     connected=True,
                     heartbeat_age_s=None,
                     mode="",
@@ -214,8 +221,8 @@ class ReplayLog:
             else math.sqrt(sum(float(c) ** 2 for c in err["p"])),
             yaw_error_deg=None if err is None else _deg(err.get("yaw")),
             tensions_n=None if tens is None else (float(tens[0]), float(tens[1])),
-            tension_limits_n=(math.nan, math.nan),
-            bar_mass_config_kg=math.nan,
+            tension_limits_n=self._tension_limits(),
+            bar_mass_config_kg=float((self.flight or {}).get("bar_mass_config_kg", math.nan)),
             bar_mass_estimate_kg=None,
             latency_ms_p50=None if not lat else 1e3 * lat[len(lat) // 2],
             latency_ms_max=None if not lat else 1e3 * lat[-1],

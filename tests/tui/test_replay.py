@@ -146,6 +146,12 @@ def test_replay_of_a_recorded_sitl_flight(sitl_log: Path) -> None:
     assert all(x > 0 for x in s.tensions_n)
     assert all(v.position is not None and v.position[2] > 1.0 for v in s.vehicles)
     assert s.vehicles[1].thrust == pytest.approx(d["setpoints"][1]["thrust"])
+    # from the log's /flight start record: what the gauges and the vehicle panels need
+    assert s.bar_mass_config_kg == pytest.approx(1.48)
+    lo, hi = s.tension_limits_n
+    assert 0 < lo < s.tensions_n[0] < hi
+    assert [v.backend for v in s.vehicles] == ["pymavlink", "pymavlink"]
+    assert [v.flavour for v in s.vehicles] == ["px4", "ardupilot"]
     # the events as the flight wrote them, newest first
     n_events = sum(1 for r in read_log(sitl_log, {"/event"}) if r.t <= t)
     assert len(s.events) == min(50, n_events)

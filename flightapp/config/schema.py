@@ -661,6 +661,11 @@ class SafetyConfig(Strict):
     battery_land_pct: Annotated[int, Field(strict=True, ge=0, le=100)] = Field(
         15, description="battery below this: land [%]"
     )
+    max_setpoint_loss_s: Positive = Field(
+        1.0,
+        description="largest accepted PX4 COM_OF_LOSS_T / ArduPilot GUID_TIMEOUT: how long an autopilot "
+        "follows a stale setpoint when flightapp stops [s]",
+    )
 
 
 class SimDisturbance(Strict):
@@ -737,6 +742,9 @@ class SimConfig(Strict):
     mocap_latency_s: NonNegative = Field(0.002, description="capture -> send delay [s]")
     disturbances: list[SimDisturbance] = Field(default_factory=list)
     faults: list[SimFault] = Field(default_factory=list)
+    autopilot_params: dict[str, dict[NonEmptyText, Real]] = Field(
+        default_factory=dict, description="vehicle id -> parameter overrides of its mock autopilot"
+    )
     thrust_scale: tuple[Positive, Positive] = Field(
         (1.0, 1.0),
         description="the simulated vehicles' true max thrust / the configured one (per vehicle)",

@@ -52,6 +52,8 @@ log = logging.getLogger(__name__)
 
 MAV_LANDED_STATE_ON_GROUND = 1
 GUID_OPTIONS_THRUST_BIT = 1 << 3  # ArduCopter: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
+PX4_SAFE_OFFBOARD_LOSS_ACTIONS = (1, 4)  # COM_OBL_RC_ACT: Altitude, Land
+EV_CTRL_REQUIRED = 0b1011  # EKF2_EV_CTRL: horizontal position, vertical position, yaw
 
 
 class FlightOver(Exception):
@@ -369,6 +371,7 @@ class FlightRuntime:
                     EventKind.CHECK,
                     f"{v.vid}: heading offset autopilot - mocap {math.degrees(v.yaw_offset):+.1f} deg",
                 )
+            fails += await self._check_params(v)
             if v.flavour is Flavour.ARDUPILOT:
                 opts = await v.link.read_param("GUID_OPTIONS")
                 if opts is None:
@@ -396,6 +399,43 @@ class FlightRuntime:
         self.controller.yaw_offsets = (self.vehicles[0].yaw_offset, self.vehicles[1].yaw_offset)
         for f in fails:
             self.event(EventKind.CHECK, f"FAILED {f}")
+        return fails
+
+    async def _check_params(self, v: _VehicleRuntime) -> list[str]:
+        """The autopilot's safety-relevant parameters, read back and judged (docs/field-kit.md)."""
+        safety = self.mission.config.safety
+        max_loss = safety.max_setpoint_loss_s if safety is not None else 1.0
+        fails: list[str] = []
+
+        async def read(name: str) -> float | None:
+            val = await v.link.read_param(name)
+            if val is None:
+                fails.append(f"{v.vid}: {name} could not be read")
+            return val
+
+        if v.flavour is Flavour.PX4:
+            loss = await read("COM_OF_LOSS_T")
+            if loss is not None and loss > max_loss:
+                fails.append(
+                    f"{v.vid}: COM_OF_LOSS_T = {loss:g} s > {max_loss:g} s: the vehicle would follow a stale setpoint that long"
+                )
+            act = await read("COM_OBL_RC_ACT")
+            if act is not None and int(act) not in PX4_SAFE_OFFBOARD_LOSS_ACTIONS:
+                fails.append(
+                    f"{v.vid}: COM_OBL_RC_ACT = {int(act)}: offboard loss must Land (4) or hold Altitude (1); "
+                    "Position/Hold need the vision pose flightapp stops sending, Return drags the bar away"
+                )
+            ev = await read("EKF2_EV_CTRL")
+            if ev is not None and (int(ev) & EV_CTRL_REQUIRED) != EV_CTRL_REQUIRED:
+                fails.append(
+                    f"{v.vid}: EKF2_EV_CTRL = {int(ev)}: must fuse vision position and yaw (bits 0, 1, 3 = 11)"
+                )
+        else:
+            tmo = await read("GUID_TIMEOUT")
+            if tmo is not None and tmo > max_loss:
+                fails.append(
+                    f"{v.vid}: GUID_TIMEOUT = {tmo:g} s > {max_loss:g} s: the vehicle would follow a stale attitude that long"
+                )
         return fails
 
     def _static_tension(self, i: int) -> float:

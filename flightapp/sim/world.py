@@ -159,8 +159,15 @@ class SimWorld:
         for i, v in enumerate(cfg.vehicles):
             flavour = v.link.flavour
             params_override: dict[str, float] = {}
-            if flavour == "ardupilot":
-                params_override["GUID_OPTIONS"] = 8.0  # thrust as thrust, as the field kit asks
+            if flavour == "ardupilot":  # as docs/field-kit.md asks
+                params_override["GUID_OPTIONS"] = 8.0  # thrust as thrust
+                params_override["GUID_TIMEOUT"] = 0.5  # stop following a stale target quickly
+            if flavour == "px4":
+                params_override["COM_OBL_RC_ACT"] = (
+                    4.0  # offboard loss: Land (Position needs our vision)
+                )
+            if simc is not None:
+                params_override.update(simc.autopilot_params.get(v.id, {}))
             apc = AutopilotConfig(
                 flavour=flavour,
                 instance=i,

@@ -106,3 +106,26 @@ def test_invalid_mission_is_refused_before_anything_connects(tmp_path: Path) -> 
     assert "bogus_key" in r.stderr
     assert "Traceback" not in r.stderr
     assert not list(tmp_path.glob("*.mcap"))  # nothing started: no flight log
+
+
+@pytest.mark.parametrize(
+    ("params", "expected"),
+    [
+        ("{tarot: {GUID_TIMEOUT: 3.0}}", "tarot: GUID_TIMEOUT = 3 s > 1 s"),
+        ("{astec: {COM_OBL_RC_ACT: 5}}", "astec: COM_OBL_RC_ACT = 5: offboard loss must Land"),
+        ("{astec: {COM_OF_LOSS_T: 2.5}}", "astec: COM_OF_LOSS_T = 2.5 s > 1 s"),
+        (
+            "{astec: {EKF2_EV_CTRL: 3}}",
+            "astec: EKF2_EV_CTRL = 3: must fuse vision position and yaw",
+        ),
+    ],
+)
+def test_unsafe_autopilot_parameters_fail_preflight_with_value_and_limit(
+    tmp_path: Path, params: str, expected: str
+) -> None:
+    s = fly_sitl("hover.yaml", tmp_path, [*PYM, f"sim={{autopilot_params: {params}}}"])
+    assert not s.completed
+    assert s.abort_reason is not None
+    assert s.abort_reason.startswith("preflight failed")
+    assert expected in s.abort_reason
+    assert "both vehicles armed" not in _texts(s)

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flightapp.flight.setpoints import AttitudeThrustSetpoint
-from flightapp.mavlink.modes import Flavour, ModeIntent
+from flightapp.mavlink.modes import Flavour, ModeIntent, set_mode_params
 
 FloatArray = NDArray[np.floating]
 
@@ -129,3 +129,32 @@ def vision_covariance(position_std_m: float = 1e-3, attitude_std_rad: float = 1e
     for k, idx in enumerate((0, 6, 11, 15, 18, 20)):
         cov[idx] = pv if k < 3 else av
     return cov
+
+
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_DO_SET_MODE = 176
+FORCE_ARM_MAGIC = 21196.0  # param2 of MAV_CMD_COMPONENT_ARM_DISARM that skips the pre-arm checks
+
+
+class CommandLongActions:
+    """arm / disarm / set_mode as COMMAND_LONGs, for a link that implements `command()`."""
+
+    settings: LinkSettings
+
+    async def command(self, command: int, *params: float) -> CommandResult:
+        raise NotImplementedError
+
+    async def arm(self, force: bool = False) -> CommandResult:
+        return await self.command(
+            MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE_ARM_MAGIC if force else 0.0
+        )
+
+    async def disarm(self, force: bool = False) -> CommandResult:
+        return await self.command(
+            MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_ARM_MAGIC if force else 0.0
+        )
+
+    async def set_mode(self, intent: ModeIntent) -> CommandResult:
+        return await self.command(
+            MAV_CMD_DO_SET_MODE, *set_mode_params(self.settings.flavour, intent)
+        )

@@ -29,6 +29,7 @@ from flightapp.clock import Clock, ClockTimeout, wait_for
 from flightapp.flight.setpoints import AttitudeThrustSetpoint
 from flightapp.links.base import (
     AutopilotStatus,
+    CommandLongActions,
     CommandResult,
     FloatArray,
     LinkCounters,
@@ -38,19 +39,18 @@ from flightapp.links.base import (
 )
 from flightapp.links.pymavlink_link import (
     ATTITUDE_TARGET_IGNORE_BODY_RATES,
-    FORCE_ARM_MAGIC,
     TELEMETRY_RATES_HZ,
 )
 from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
-from flightapp.mavlink.modes import ModeIntent, decode_param_value, set_mode_params
+from flightapp.mavlink.modes import decode_param_value
 
 log = logging.getLogger(__name__)
 
 VISION_COVARIANCE = vision_covariance()
 
 
-class MavsdkLink:
+class MavsdkLink(CommandLongActions):
     def __init__(
         self,
         settings: LinkSettings,
@@ -247,21 +247,6 @@ class MavsdkLink:
             else str(result)
         )
         return CommandResult(result == mavlink.MAV_RESULT_ACCEPTED, result, name)
-
-    async def arm(self, force: bool = False) -> CommandResult:
-        return await self.command(
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE_ARM_MAGIC if force else 0.0
-        )
-
-    async def disarm(self, force: bool = False) -> CommandResult:
-        return await self.command(
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_ARM_MAGIC if force else 0.0
-        )
-
-    async def set_mode(self, intent: ModeIntent) -> CommandResult:
-        return await self.command(
-            mavlink.MAV_CMD_DO_SET_MODE, *set_mode_params(self.settings.flavour, intent)
-        )
 
     async def read_param(self, name: str) -> float | None:
         loop = asyncio.get_running_loop()

@@ -23,6 +23,7 @@ from flightapp.clock import Clock, ClockTimeout, wait_for
 from flightapp.flight.setpoints import AttitudeThrustSetpoint
 from flightapp.links.base import (
     AutopilotStatus,
+    CommandLongActions,
     CommandResult,
     FloatArray,
     LinkCounters,
@@ -33,9 +34,7 @@ from flightapp.links.base import (
 from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
 from flightapp.mavlink.modes import (
-    ModeIntent,
     decode_param_value,
-    set_mode_params,
 )
 from flightapp.mavlink.udp import UdpEndpoint
 from flightapp.mavlink.url import parse_udp_url
@@ -44,7 +43,6 @@ log = logging.getLogger(__name__)
 
 ATTITUDE_TARGET_IGNORE_BODY_RATES = 0b0000_0111
 VISION_COVARIANCE = vision_covariance()
-FORCE_ARM_MAGIC = 21196.0  # param2 of MAV_CMD_COMPONENT_ARM_DISARM that skips the pre-arm checks
 
 # Telemetry flightapp asks for on connect: message id -> rate [Hz]
 TELEMETRY_RATES_HZ = {
@@ -56,7 +54,7 @@ TELEMETRY_RATES_HZ = {
 }
 
 
-class PymavlinkLink:
+class PymavlinkLink(CommandLongActions):
     def __init__(
         self,
         settings: LinkSettings,
@@ -247,21 +245,6 @@ class PymavlinkLink:
             False,
             None,
             f"no COMMAND_ACK after {self.settings.command_retries} attempts of {self.settings.command_timeout:g} s",
-        )
-
-    async def arm(self, force: bool = False) -> CommandResult:
-        return await self.command(
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, FORCE_ARM_MAGIC if force else 0.0
-        )
-
-    async def disarm(self, force: bool = False) -> CommandResult:
-        return await self.command(
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_ARM_MAGIC if force else 0.0
-        )
-
-    async def set_mode(self, intent: ModeIntent) -> CommandResult:
-        return await self.command(
-            mavlink.MAV_CMD_DO_SET_MODE, *set_mode_params(self.settings.flavour, intent)
         )
 
     async def read_param(self, name: str) -> float | None:

@@ -11,14 +11,15 @@ from typing import Protocol
 import numpy as np
 import pytest
 
-from flightapp.clock import ManualClock, WallClock
+from flightapp.clock import Clock, ManualClock
 from flightapp.mocap.wire import LengthUnit, MocapFrame, UpAxis, WireConvention, decode_frame
+from flightapp.sim.lockstep import LoopClock
 from flightapp.sim.mocap_emitter import EmitterConfig, MocapEmitter
 from flightapp.sim.physics import BodyPose
 
 
 class _Receiver(asyncio.DatagramProtocol):
-    def __init__(self, clock: WallClock | ManualClock) -> None:
+    def __init__(self, clock: Clock) -> None:
         self.frames: list[MocapFrame] = []
         self.arrivals: list[float] = []
         self._clock = clock
@@ -28,7 +29,9 @@ class _Receiver(asyncio.DatagramProtocol):
         self.arrivals.append(self._clock.now())
 
 
-async def _receiver(clock: WallClock | ManualClock) -> tuple[asyncio.DatagramTransport, _Receiver, int]:
+async def _receiver(
+    clock: Clock,
+) -> tuple[asyncio.DatagramTransport, _Receiver, int]:
     loop = asyncio.get_running_loop()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
@@ -57,7 +60,9 @@ class _Source:
         )
 
 
-async def _run(cfg: EmitterConfig, duration: float, clock: WallClock | ManualClock) -> tuple[_Receiver, MocapEmitter, _Source]:
+async def _run(
+    cfg: EmitterConfig, duration: float, clock: Clock
+) -> tuple[_Receiver, MocapEmitter, _Source]:
     transport, rx, port = await _receiver(clock)
     src = _Source(clock)
     em = MocapEmitter(src, ("127.0.0.1", port), clock, cfg)
@@ -70,17 +75,20 @@ async def _run(cfg: EmitterConfig, duration: float, clock: WallClock | ManualClo
 
 
 @pytest.mark.sitl
+@pytest.mark.lockstep
 @pytest.mark.asyncio
 @pytest.mark.parametrize("rate", [100.0, 500.0])
-async def test_rate_on_the_wall_clock(rate: float) -> None:
-    clock = WallClock()
+async def test_rate_on_the_loop_clock(rate: float) -> None:
+    """Rate and spacing over real UDP on the loop's own clock. Lockstep time: the wall clock of
+    this shared VM stalls for 100-200 ms at times, which made a +-10% wall-time window flaky."""
+    clock = LoopClock()
     rx, em, _ = await _run(EmitterConfig(rate_hz=rate), 0.5, clock)
     n = len(rx.frames)
     assert n == em.stats.sent == round(0.5 * rate)
     ts = np.diff([f.timestamp_us for f in rx.frames])
     assert np.all(ts == round(1e6 / rate))
-    span = rx.arrivals[-1] - rx.arrivals[0]
-    assert span == pytest.approx((n - 1) / rate, rel=0.1)
+    arrivals = np.diff(rx.arrivals)
+    np.testing.assert_allclose(arrivals, 1.0 / rate, rtol=1e-6)  # each frame arrives on its tick
     assert [b.name for b in rx.frames[0].bodies] == ["bar", "vehicle1", "vehicle2"]
     assert [b.id for b in rx.frames[0].bodies] == [1, 2, 3]
 
@@ -88,11 +96,15 @@ async def test_rate_on_the_wall_clock(rate: float) -> None:
 @pytest.mark.sitl
 @pytest.mark.asyncio
 async def test_noise_statistics_and_determinism() -> None:
-    cfg = EmitterConfig(rate_hz=500, position_noise_std_m=0.01, orientation_noise_std_rad=0.02, seed=5)
+    cfg = EmitterConfig(
+        rate_hz=500, position_noise_std_m=0.01, orientation_noise_std_rad=0.02, seed=5
+    )
     clock = ManualClock()
     rx, _, _ = await _run(cfg, 4.0, clock)
     assert len(rx.frames) == 2000
-    err = np.array([[f.bodies[1].position[0] - 1.0, f.bodies[1].position[2] - 0.5] for f in rx.frames])
+    err = np.array(
+        [[f.bodies[1].position[0] - 1.0, f.bodies[1].position[2] - 0.5] for f in rx.frames]
+    )
     assert abs(err.mean()) < 4 * 0.01 / math.sqrt(err.size)
     assert err.std() == pytest.approx(0.01, rel=0.05)
     # orientation: body 2 is the identity, its noisy quaternion's angle ~ chi(3) * sigma

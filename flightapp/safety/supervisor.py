@@ -158,6 +158,17 @@ def _mocap_older(limit_of: Callable[[Limits], float], what: str) -> Condition:
     return cond
 
 
+def _tension_above_limit(o: Observations, lim: Limits) -> str | None:
+    """A cable carrying more than tension_max_n while the bar is carried (hold, then land)."""
+    if not o.bar_loaded:
+        return None
+    return _any_vehicle(
+        o,
+        lambda v: v.tension_n is not None and v.tension_n > lim.tension_max_n,
+        "cable tension above its limit",
+    )
+
+
 def _zero(_: Limits) -> float:
     return 0.0
 
@@ -269,15 +280,7 @@ RULES: tuple[Rule, ...] = (
         "overload",
         Response.LAND,
         lambda lim: lim.overload_land_s,
-        lambda o, lim: (
-            _any_vehicle(
-                o,
-                lambda v: v.tension_n is not None and v.tension_n > lim.tension_max_n,
-                "cable tension above its limit",
-            )
-            if o.bar_loaded
-            else None
-        ),
+        _tension_above_limit,
         "tension above tension_max_n for overload_land_s",
     ),
     Rule(
@@ -355,15 +358,7 @@ RULES: tuple[Rule, ...] = (
         "tension_high",
         Response.HOLD,
         lambda lim: lim.tension_debounce_s,
-        lambda o, lim: (
-            _any_vehicle(
-                o,
-                lambda v: v.tension_n is not None and v.tension_n > lim.tension_max_n,
-                "cable tension above its limit",
-            )
-            if o.bar_loaded
-            else None
-        ),
+        _tension_above_limit,
         "tension above tension_max_n",
     ),
     # -- warnings ----------------------------------------------------------------------------------

@@ -4,7 +4,9 @@ Roles (`python tools/_benchpeer.py ROLE ...`):
 
 - ``probe``: plays the mocap system and timestamps what comes back. One thread, no asyncio, no
   GIL sharing: it streams mocap frames (flightapp/mocap/wire.py v1: the bar and both vehicles in a
-  static hover pose with mm noise) at R Hz to the app's mocap port, and sits between the app's two
+  static hover pose with mm noise; each vehicle on the floor below its hover point until its
+  mock autopilot's relayed HEARTBEAT says armed, as the preflight wants) at R Hz to the app's
+  mocap port, and sits between the app's two
   MAVLink links and the mock autopilots as a UDP tap (mock <-> tap <-> app). Every datagram the app
   sends towards an autopilot is stamped by the *kernel* on arrival (SO_TIMESTAMPNS, CLOCK_REALTIME),
   so the stamp does not depend on when this process gets to read it; datagrams holding a MAVLink
@@ -120,7 +122,12 @@ async def _autopilots(args: argparse.Namespace) -> None:
     clock = WallClock()
     aps = []
     for i, v in enumerate(mission.config.vehicles):
-        params = {"GUID_OPTIONS": 8.0} if v.link.flavour == "ardupilot" else {}
+        # what the preflight's parameter checks ask (as flightapp.sim.world sets them)
+        params = (
+            {"GUID_OPTIONS": 8.0, "GUID_TIMEOUT": 0.5, "FS_GCS_ENABLE": 5.0, "SYSID_MYGCS": 245.0}
+            if v.link.flavour == "ardupilot"
+            else {"COM_OBL_RC_ACT": 4.0}
+        )
         cfg = AutopilotConfig(
             flavour=v.link.flavour,
             instance=i,
@@ -198,6 +205,20 @@ def mavlink_msgids(data: bytes) -> list[int]:
     return out
 
 
+def heartbeat_armed(data: bytes) -> bool | None:
+    """MAV_MODE_FLAG_SAFETY_ARMED of the last MAVLink 2 HEARTBEAT in a datagram (None: none)."""
+    out = None
+    o, n = 0, len(data)
+    while o + 10 <= n and data[o] == 0xFD:
+        plen, incompat = data[o + 1], data[o + 2]
+        msgid = data[o + 7] | (data[o + 8] << 8) | (data[o + 9] << 16)
+        if msgid == 0:  # HEARTBEAT: custom_mode u32, type, autopilot, base_mode, ...
+            payload = data[o + 10 : o + 10 + plen] + bytes(9)  # MAVLink 2 trims trailing zeros
+            out = bool(payload[6] & 0x80)
+        o += 12 + plen + (13 if incompat & 1 else 0)
+    return out
+
+
 def _stamped_socket(port: int) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
@@ -240,6 +261,7 @@ class Probe:
         self.sp_t: list[array.array[float]] = [array.array("d"), array.array("d")]
         self.other_from_app = [0, 0]
         self.forwarded = [0, 0]
+        self.armed = [False, False]  # from the mock autopilots' HEARTBEATs, as relayed
         self.rng = random.Random(1)
         self.running = True
 
@@ -248,6 +270,8 @@ class Probe:
         qz = (math.cos(self.scene.yaw / 2), 0.0, 0.0, math.sin(self.scene.yaw / 2))
         g = self.rng.gauss
         for i, (name, p) in enumerate(zip(self.scene.names, self.scene.positions, strict=True)):
+            if i > 0 and not self.armed[i - 1]:
+                p = (p[0], p[1], 0.0)  # on the floor below its hover point until armed
             pn = (p[0] + g(0, self.noise_m), p[1] + g(0, self.noise_m), p[2] + g(0, self.noise_m))
             bodies.append(RigidBodyPose(i + 1, name, pn, qz))
         ts = int(time.monotonic() * 1e6)
@@ -274,6 +298,9 @@ class Probe:
                     if dst is not None:
                         self.to_mock[i].sendto(data, dst)
                 else:
+                    armed = heartbeat_armed(data)
+                    if armed is not None:
+                        self.armed[i] = armed
                     self.mock_addr[i] = (str(addr[0]), int(addr[1]))
                     self.to_app[i].sendto(data, ("127.0.0.1", self.app_ports[i]))
                     self.forwarded[i] += 1

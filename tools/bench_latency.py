@@ -73,6 +73,7 @@ class RunStats:
     lag_hist: dict[int, int] = field(default_factory=dict)
     app_latency_p50_us: float | None = None  # the app's own figure: receive callback -> sent
     notes: list[str] = field(default_factory=list)
+    burst_skips: int = 0  # skips where the source sent the next frame < half a period later
 
 
 def _pct(a: np.ndarray, q: float) -> float:
@@ -81,7 +82,12 @@ def _pct(a: np.ndarray, q: float) -> float:
 
 def _start(cmd: list[str], log: IO[str]) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [*PREFIX, *cmd], stdout=subprocess.PIPE, stderr=log, text=True, cwd=ROOT, start_new_session=True
+        [*PREFIX, *cmd],
+        stdout=subprocess.PIPE,
+        stderr=log,
+        text=True,
+        cwd=ROOT,
+        start_new_session=True,
     )
 
 
@@ -133,29 +139,75 @@ def run_app(
     out_json = workdir / f"probe-{backend}-{rate:g}.json"
     errlog = open(workdir / "stderr.log", "a")  # noqa: SIM115 - closed below
     probe = _start(
-        [PY, str(TOOLS / "_benchpeer.py"), "probe", "--mission", str(mission), *setargs,
-         "--rate", f"{rate:g}", "--seconds", f"{seconds + 120:g}", "--mocap-port", str(m),
-         "--app-ports", str(p0), str(p1), "--reply-ports", str(a0), str(a1),
-         "--tap-ports", str(t0), str(t1), "--out", str(out_json)],
+        [
+            PY,
+            str(TOOLS / "_benchpeer.py"),
+            "probe",
+            "--mission",
+            str(mission),
+            *setargs,
+            "--rate",
+            f"{rate:g}",
+            "--seconds",
+            f"{seconds + 120:g}",
+            "--mocap-port",
+            str(m),
+            "--app-ports",
+            str(p0),
+            str(p1),
+            "--reply-ports",
+            str(a0),
+            str(a1),
+            "--tap-ports",
+            str(t0),
+            str(t1),
+            "--out",
+            str(out_json),
+        ],
         errlog,
     )
     aps = None
     try:
         _wait_ready(probe, "probe")
         aps = _start(
-            [PY, str(TOOLS / "_benchpeer.py"), "autopilots", "--mission", str(mission), *setargs,
-             "--tap-ports", str(t0), str(t1)],
+            [
+                PY,
+                str(TOOLS / "_benchpeer.py"),
+                "autopilots",
+                "--mission",
+                str(mission),
+                *setargs,
+                "--tap-ports",
+                str(t0),
+                str(t1),
+            ],
             errlog,
         )
         _wait_ready(aps, "autopilots")
-        cmd = [PY, str(TOOLS / "_benchapp.py"), "--mission", str(mission), *setargs,
-               "--seconds", f"{seconds + warmup + 5:g}", "--log-dir", str(workdir / "logs"),
-               "--backends", backend, backend]
+        cmd = [
+            PY,
+            str(TOOLS / "_benchapp.py"),
+            "--mission",
+            str(mission),
+            *setargs,
+            "--seconds",
+            f"{seconds + warmup + 5:g}",
+            "--log-dir",
+            str(workdir / "logs"),
+            "--backends",
+            backend,
+            backend,
+        ]
         if profile:
             cmd += ["--profile", profile]
         cmd += list(app_args)
-        app = subprocess.run([*PREFIX, *cmd], capture_output=True, text=True, cwd=ROOT,
-                             timeout=seconds + warmup + 120)
+        app = subprocess.run(
+            [*PREFIX, *cmd],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=seconds + warmup + 120,
+        )
         errlog.write(app.stderr)
     finally:
         _stop(probe)
@@ -165,10 +217,30 @@ def run_app(
     line = next((ln for ln in app.stdout.splitlines() if ln.startswith("BENCHAPP ")), None)
     if line is None:
         raise RuntimeError(f"app run failed ({app.returncode}):\n{app.stderr[-3000:]}")
-    info: dict[str, Any] = json.loads(line[len("BENCHAPP "):])
+    info: dict[str, Any] = json.loads(line[len("BENCHAPP ") :])
     probe_out = json.loads(out_json.read_text())
-    stats = analyse_app(f"{backend} {rate:g} Hz", probe_out, Path(info["log"]), warmup, seconds)
+    try:
+        stats = analyse_app(f"{backend} {rate:g} Hz", probe_out, Path(info["log"]), warmup, seconds)
+    except (RuntimeError, ValueError, IndexError) as exc:
+        faults = [e for e in info.get("events", []) if "fault" in e or "FAILED" in e]
+        raise FlightFailed(f"{exc}; the app's faults: {faults[:4]}") from exc
     return stats, info
+
+
+class FlightFailed(RuntimeError):
+    """The benchmarked flight did not fly (e.g. a preflight check failed on a loaded machine)."""
+
+
+def run_app_retry(*args: Any, tries: int = 6, **kw: Any) -> tuple[RunStats, dict[str, Any]]:
+    """run_app, again when the flight did not get airborne (said on stdout)."""
+    for k in range(tries):
+        try:
+            return run_app(*args, **kw)
+        except FlightFailed as exc:
+            if k == tries - 1:
+                raise
+            print(f"  note: flight failed, retrying: {exc}", flush=True)
+    raise AssertionError("unreachable")
 
 
 def analyse_app(
@@ -177,6 +249,8 @@ def analyse_app(
     frame_t = np.asarray(probe["frames"])  # index k-1: frame k
     sp = [np.asarray(probe["setpoints"][0]), np.asarray(probe["setpoints"][1])]
     recs = [r.data for r in read_log(log_path, {"/control"})]
+    if not recs:
+        raise RuntimeError(f"{label}: no /control record in the flight log")
     notes = []
     n = min(len(recs), sp[0].size, sp[1].size)
     if not len(recs) == sp[0].size == sp[1].size:
@@ -204,7 +278,14 @@ def analyse_app(
         notes.append(f"record/setpoint alignment suspect: offset drifts {drift * 1e3:.1f} ms")
     used = set(frames[win].tolist())
     f_lo, f_hi = int(frames[win].min()), int(frames[win].max())
-    skipped = sum(1 for k in range(f_lo, f_hi + 1) if k not in used)
+    skipped_frames = [k for k in range(f_lo, f_hi + 1) if k not in used]
+    skipped = len(skipped_frames)
+    # a skip the source caused: it sent the next frame less than half a period after this one
+    # (the probe itself was late and caught up), so two frames met in the app's socket anyway
+    period = float(np.median(np.diff(frame_t))) if frame_t.size > 1 else 0.0
+    burst = sum(
+        1 for k in skipped_frames if k < frame_t.size and frame_t[k] - frame_t[k - 1] < 0.5 * period
+    )
     # newest-wins: frames already delivered when the previous cycle's setpoints went out
     stale = 0
     backlog_max = 0
@@ -220,9 +301,19 @@ def analyse_app(
         newer = int(np.searchsorted(frame_t, done[j], side="right")) - int(frames[j])
         lag_hist[newer] = lag_hist.get(newer, 0) + 1
     return RunStats(
-        label, int(win.size), _pct(lat, 50), _pct(lat, 99), float(lat.max()), skipped,
-        f_hi - f_lo + 1, stale, backlog_max, dict(sorted(lag_hist.items())),
-        _pct(app_lat[win] * 1e6, 50), notes,
+        label,
+        int(win.size),
+        _pct(lat, 50),
+        _pct(lat, 99),
+        float(lat.max()),
+        skipped,
+        f_hi - f_lo + 1,
+        stale,
+        backlog_max,
+        dict(sorted(lag_hist.items())),
+        _pct(app_lat[win] * 1e6, 50),
+        notes,
+        burst,
     )
 
 
@@ -231,15 +322,46 @@ def run_echo(rate: float, seconds: float, warmup: float, workdir: Path, mission:
     out_json = workdir / f"echo-{rate:g}.json"
     errlog = open(workdir / "stderr.log", "a")  # noqa: SIM115 - closed below
     echo = _start(
-        [PY, str(TOOLS / "_benchpeer.py"), "echo", "--port", str(m),
-         "--reply-ports", str(a0), str(a1)], errlog)
+        [
+            PY,
+            str(TOOLS / "_benchpeer.py"),
+            "echo",
+            "--port",
+            str(m),
+            "--reply-ports",
+            str(a0),
+            str(a1),
+        ],
+        errlog,
+    )
     try:
         _wait_ready(echo, "echo")
         probe = subprocess.run(
-            [*PREFIX, PY, str(TOOLS / "_benchpeer.py"), "probe", "--mission", str(mission),
-             "--rate", f"{rate:g}", "--seconds", f"{seconds + warmup:g}", "--mocap-port", str(m),
-             "--reply-ports", str(a0), str(a1), "--echo", "--out", str(out_json)],
-            capture_output=True, text=True, cwd=ROOT, timeout=seconds + warmup + 60)
+            [
+                *PREFIX,
+                PY,
+                str(TOOLS / "_benchpeer.py"),
+                "probe",
+                "--mission",
+                str(mission),
+                "--rate",
+                f"{rate:g}",
+                "--seconds",
+                f"{seconds + warmup:g}",
+                "--mocap-port",
+                str(m),
+                "--reply-ports",
+                str(a0),
+                str(a1),
+                "--echo",
+                "--out",
+                str(out_json),
+            ],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=seconds + warmup + 60,
+        )
         errlog.write(probe.stderr)
     finally:
         _stop(echo)
@@ -248,12 +370,23 @@ def run_echo(rate: float, seconds: float, warmup: float, workdir: Path, mission:
     ft = np.asarray(d["frames"])
     e0, e1 = np.asarray(d["setpoints"][0]), np.asarray(d["setpoints"][1])
     n = min(ft.size, e0.size, e1.size)
-    notes = [] if e0.size == e1.size == ft.size else [
-        f"echo count mismatch: {ft.size} frames, replies {e0.size}/{e1.size}"]
+    notes = (
+        []
+        if e0.size == e1.size == ft.size
+        else [f"echo count mismatch: {ft.size} frames, replies {e0.size}/{e1.size}"]
+    )
     sel = np.flatnonzero(ft[:n] >= ft[0] + warmup)
     lat = (np.maximum(e0[:n], e1[:n])[sel] - ft[sel]) * 1e6
-    return RunStats(f"echo {rate:g} Hz", int(sel.size), _pct(lat, 50), _pct(lat, 99),
-                    float(lat.max()), int(ft.size - n), int(ft.size), notes=notes)
+    return RunStats(
+        f"echo {rate:g} Hz",
+        int(sel.size),
+        _pct(lat, 50),
+        _pct(lat, 99),
+        float(lat.max()),
+        int(ft.size - n),
+        int(ft.size),
+        notes=notes,
+    )
 
 
 def _median_stats(runs: list[RunStats]) -> RunStats:
@@ -276,18 +409,25 @@ def _median_stats(runs: list[RunStats]) -> RunStats:
         dict(sorted(lag.items())),
         statistics.median(app) if app else None,
         [n for r in runs for n in r.notes],
+        sum(r.burst_skips for r in runs),
     )
 
 
 def _row(s: RunStats, floor: RunStats | None) -> str:
-    ratio = "" if floor is None else f"{s.p50_us / floor.p50_us:5.1f}x {s.p99_us / floor.p99_us:5.1f}x"
+    ratio = (
+        "" if floor is None else f"{s.p50_us / floor.p50_us:5.1f}x {s.p99_us / floor.p99_us:5.1f}x"
+    )
     app = "" if s.app_latency_p50_us is None else f"{s.app_latency_p50_us:7.0f}"
-    return (f"{s.label:<20} {s.cycles:>7} {s.p50_us:>8.0f} {s.p99_us:>8.0f} {s.max_us:>8.0f} "
-            f"{s.skipped:>6}/{s.frames:<7} {s.stale_takes:>5} {app:>8}  {ratio}")
+    return (
+        f"{s.label:<20} {s.cycles:>7} {s.p50_us:>8.0f} {s.p99_us:>8.0f} {s.max_us:>8.0f} "
+        f"{s.skipped:>6}/{s.frames:<7} {s.burst_skips:>6} {s.stale_takes:>5} {app:>8}  {ratio}"
+    )
 
 
-HEADER = (f"{'config':<20} {'cycles':>7} {'p50 us':>8} {'p99 us':>8} {'max us':>8} "
-          f"{'skipped/frames':>14} {'stale':>5} {'app p50':>8}  vs echo p50 p99")
+HEADER = (
+    f"{'config':<20} {'cycles':>7} {'p50 us':>8} {'p99 us':>8} {'max us':>8} "
+    f"{'skipped/frames':>14} {'burst':>6} {'stale':>5} {'app p50':>8}  vs echo p50 p99"
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -301,53 +441,87 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--overload", type=float, default=None, help="also run pymavlink at this rate")
     ap.add_argument("--profile", action="store_true", help="also profile one 250 Hz flight")
     ap.add_argument("--no-echo", action="store_true")
-    ap.add_argument("--chrt", type=int, default=None, metavar="PRIO",
-                    help="run the app, the peer and the echo under SCHED_FIFO PRIO (chrt -f)")
-    ap.add_argument("--app-arg", action="append", default=[], metavar="ARG",
-                    help="extra argument for tools/_benchapp.py (diagnostics: --switch-interval "
-                    "0.0005, --gc-off); repeat for each token")
+    ap.add_argument(
+        "--chrt",
+        type=int,
+        default=None,
+        metavar="PRIO",
+        help="run the app, the peer and the echo under SCHED_FIFO PRIO (chrt -f)",
+    )
+    ap.add_argument(
+        "--app-arg",
+        action="append",
+        default=[],
+        metavar="ARG",
+        help="extra argument for tools/_benchapp.py (diagnostics: --switch-interval "
+        "0.0005, --gc-off); repeat for each token",
+    )
     ap.add_argument("--keep", action="store_true", help="keep the work directory (logs, stamps)")
+    ap.add_argument(
+        "--pythonpath",
+        default=None,
+        metavar="DIR",
+        help="run the app and its peers on the flightapp in DIR (an A/B against "
+        "another copy of the tree; the tools stay these)",
+    )
     args = ap.parse_args(argv)
+    if args.pythonpath:
+        os.environ["PYTHONPATH"] = args.pythonpath
     work = Path(tempfile.mkdtemp(prefix="bench_latency-"))
     if args.chrt is not None:
         PREFIX[:] = ["chrt", "-f", str(args.chrt)]
-    print(f"# {time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, load "
-          f"{os.getloadavg()[0]:.2f}; work dir {work}"
-          + (f"; SCHED_FIFO {args.chrt}" if args.chrt is not None else ""))
+    print(
+        f"# {time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, load "
+        f"{os.getloadavg()[0]:.2f}; work dir {work}"
+        + (f"; SCHED_FIFO {args.chrt}" if args.chrt is not None else "")
+    )
     print(HEADER)
     floors: dict[float, RunStats] = {}
     if not args.no_echo:
         for rate in args.rates:
-            runs = [run_echo(rate, args.seconds, args.warmup, work, args.mission)
-                    for _ in range(args.runs)]
+            runs = [
+                run_echo(rate, args.seconds, args.warmup, work, args.mission)
+                for _ in range(args.runs)
+            ]
             floors[rate] = _median_stats(runs)
             print(_row(floors[rate], None), flush=True)
     for backend in args.backends:
         for rate in args.rates:
             runs = []
             for _ in range(args.runs):
-                st, info = run_app(args.mission, backend, rate, args.seconds, args.warmup, work,
-                                   app_args=tuple(args.app_arg))
+                st, info = run_app_retry(
+                    args.mission,
+                    backend,
+                    rate,
+                    args.seconds,
+                    args.warmup,
+                    work,
+                    app_args=tuple(args.app_arg),
+                )
                 if st.notes or "exceeded" not in str(info["abort_reason"]):
                     print(f"  note: {st.notes} abort: {info['abort_reason']}")
                 runs.append(st)
             print(_row(_median_stats(runs), floors.get(rate)), flush=True)
     if args.overload:
-        st, info = run_app(args.mission, "pymavlink", args.overload, args.seconds, args.warmup,
-                           work)
+        st, info = run_app_retry(
+            args.mission, "pymavlink", args.overload, args.seconds, args.warmup, work
+        )
         print(_row(st, None))
-        print(f"  overload {args.overload:g} Hz: receiver {info['receiver']}; frames newer than "
-              f"the one used when the setpoints went out: {st.lag_hist}; stale takes "
-              f"{st.stale_takes} (max backlog {st.max_backlog} frames)")
+        print(
+            f"  overload {args.overload:g} Hz: receiver {info['receiver']}; frames newer than "
+            f"the one used when the setpoints went out: {st.lag_hist}; stale takes "
+            f"{st.stale_takes} (max backlog {st.max_backlog} frames)"
+        )
     if args.profile:
-        st, info = run_app(args.mission, "pymavlink", 250.0, args.seconds, args.warmup, work,
-                           profile="sections")
-        print("\n# where the time goes (pymavlink, 250 Hz, in flight; perf_counter sections)")
-        for row in info["sections"]:
-            print(f"  {row['section']:<50} n={row['n']:>6} median {row['median_us']:7.1f} us"
-                  f"  p99 {row['p99_us']:7.1f} us")
-        st, info = run_app(args.mission, "pymavlink", 250.0, args.seconds, args.warmup, work,
-                           profile="cprofile")
+        st, info = run_app_retry(
+            args.mission, "pymavlink", 250.0, args.seconds, args.warmup, work, profile="stages"
+        )
+        from profile_cycle import combine, print_table  # tools/profile_cycle.py, its table
+
+        print_table(combine([info["stages"]]), "where the time goes (pymavlink, 250 Hz, in flight)")
+        st, info = run_app_retry(
+            args.mission, "pymavlink", 250.0, args.seconds, args.warmup, work, profile="cprofile"
+        )
         print("\n# cProfile of the in-flight estimator + _cycle calls (pymavlink, 250 Hz)")
         print(info["cprofile_tottime"])
     if not args.keep:

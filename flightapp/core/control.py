@@ -8,7 +8,9 @@ Pure functions of (state, reference, gains). World frame z-up, SI units.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,12 +56,14 @@ def to_reference_frame(z_world: Array, ref: BarReference) -> Array:
 def vehicle_reference_positions(
     params: SystemParams, ref: BarReference
 ) -> tuple[NDArray[np.floating], NDArray[np.floating]]:
-    """p_i* in the world: above the bar's attachment points at the desired pose (eq. 10 + Remark 1)."""
-    R = rot_z(ref.yaw)
-    p_star = np.asarray(ref.position, dtype=float)
+    """p_i* in the world: above the bar's attachment points at the desired pose (eq. 10 + Remark 1):
+    p* + R_z(psi*) (d_i e1) + l_i e3, on floats (R_z(psi*) d_i e1 = d_i (cos psi*, sin psi*, 0))."""
+    c, s = math.cos(ref.yaw), math.sin(ref.yaw)
+    px, py, pz = (float(x) for x in ref.position)
     out = []
     for vp in params.vehicles:
-        out.append(p_star + R @ (vp.d * M.E1) + vp.cable_length * M.E3)
+        d = vp.d
+        out.append(np.array((px + c * d, py + s * d, pz + vp.cable_length)))
     return out[0], out[1]
 
 
@@ -104,21 +108,49 @@ def pid_local(
     n = z_local[M.N]
     w = z_local[M.W]
     xi = z_local[M.XI[i]]
-    g = gains
-    ux = -mi * (g.kp_x * sat(e[0], sats.p_x) + g.kd_x * sat(v[0], sats.d_x))
-    uy = -mi * (g.kp_y * sat(e[1], sats.p_y) + g.kd_y * sat(v[1], sats.d_y)) - mi * di * li * (
-        g.kp_psi * n[1] + g.kd_psi * sat(w[2], sats.omega_y)
-    )
+    ux, uy, uz, flags = _pid_terms(e, v, n[1], w[2], xi, mi, di, li, gains, sats, sat)
+    return np.array([ux, uy, uz]), flags
+
+
+def _pid_terms(
+    e: Any,
+    v: Any,
+    n_y: Any,
+    w_z: Any,
+    xi: Any,
+    mi: float,
+    di: float,
+    li: float,
+    g: VehicleGains,
+    sats: Saturations,
+    sat_fn: Callable[[Any, float | None], Any],
+) -> tuple[Any, Any, Any, SaturationFlags]:
+    """Eq. 13 / eq. 14 on scalars (the one place of the law): e = p_i - p_i*, v = v_i (local
+    frame, indexable), n_y = e2 . n, w_z = e3 . w, xi = xi_i; numpy scalars (real or complex, from
+    pid_local) or Python floats (from the real fast path of control_law, with a float sat_fn)."""
+    ux = -mi * (g.kp_x * sat_fn(e[0], sats.p_x) + g.kd_x * sat_fn(v[0], sats.d_x))
+    uy = -mi * (
+        g.kp_y * sat_fn(e[1], sats.p_y) + g.kd_y * sat_fn(v[1], sats.d_y)
+    ) - mi * di * li * (g.kp_psi * n_y + g.kd_psi * sat_fn(w_z, sats.omega_y))
     uz = -mi * (
-        g.kp_z * sat(e[2], sats.p_z) + g.kd_z * sat(v[2], sats.d_z) + g.ki_z * sat(xi, sats.i_z)
+        g.kp_z * sat_fn(e[2], sats.p_z)
+        + g.kd_z * sat_fn(v[2], sats.d_z)
+        + g.ki_z * sat_fn(xi, sats.i_z)
     )
     flags = SaturationFlags(
         x=_beyond(e[0], sats.p_x) or _beyond(v[0], sats.d_x),
-        y=_beyond(e[1], sats.p_y) or _beyond(v[1], sats.d_y) or _beyond(w[2], sats.omega_y),
+        y=_beyond(e[1], sats.p_y) or _beyond(v[1], sats.d_y) or _beyond(w_z, sats.omega_y),
         z=_beyond(e[2], sats.p_z) or _beyond(v[2], sats.d_z),
         integral=_beyond(xi, sats.i_z),
     )
-    return np.array([ux, uy, uz]), flags
+    return ux, uy, uz, flags
+
+
+def _sat_float(x: float, s: float | None) -> float:
+    """sat() on a Python float (math.sqrt: the same correctly rounded square root as np.sqrt)."""
+    if s is None:
+        return x
+    return s * x / math.sqrt(s * s + x * x)
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,6 +166,8 @@ class ControlOutput:
 
 def control_law(z_world: Array, ref: BarReference, cfg: ControllerConfig) -> ControlOutput:
     """u^cl(z) = u*|_{m=m_hat} + (u_1^pid(z), u_2^pid(z)) (section IV), for any reference (Remark 1)."""
+    if z_world.dtype == np.float64 and z_world.shape == (M.STATE_DIM,):
+        return _control_law_real(z_world, ref, cfg)
     zl = to_reference_frame(z_world, ref)
     R = rot_z(ref.yaw)
     ff = feedforward(cfg.params, cfg.m_hat)
@@ -144,6 +178,38 @@ def control_law(z_world: Array, ref: BarReference, cfg: ControllerConfig) -> Con
         out[3 * i : 3 * i + 3] = ff[3 * i : 3 * i + 3] + R @ u_loc
         flags.append(fl)
     return ControlOutput(u_world=out, saturation=(flags[0], flags[1]))
+
+
+def _control_law_real(z_world: Array, ref: BarReference, cfg: ControllerConfig) -> ControlOutput:
+    """control_law for a real state, on Python floats (the flight's once-per-cycle call; numpy's
+    per-call overhead on 3-vectors was most of its cost): Remark 1's frame change applied to just
+    the components the PID law reads, the law itself from _pid_terms. Equal to the array path to
+    rounding (3x3 products summed in another order; tests/core/test_control.py)."""
+    c, s = math.cos(ref.yaw), math.sin(ref.yaw)
+    px, py, pz = (float(x) for x in ref.position)
+    z = z_world.tolist()
+    # Remark 1: R_z(psi*)^T (x - p*) for positions, R_z(psi*)^T x for vectors
+    n_y = -s * z[3] + c * z[4]
+    w_z = z[17]
+    params = cfg.params
+    ff = feedforward(params, cfg.m_hat).tolist()
+    u: list[float] = []
+    flags = []
+    for i in (0, 1):
+        vp = params.vehicles[i]
+        mi, di, li = vp.mass, vp.d, vp.cable_length
+        o = 6 + 3 * i  # p_i
+        dx, dy, dz = z[o] - px, z[o + 1] - py, z[o + 2] - pz
+        e = (c * dx + s * dy - di, -s * dx + c * dy, dz - li)
+        o = 18 + 3 * i  # v_i
+        v = (c * z[o] + s * z[o + 1], -s * z[o] + c * z[o + 1], z[o + 2])
+        ux, uy, uz, fl = _pid_terms(
+            e, v, n_y, w_z, z[30 + i], mi, di, li, cfg.gains[i], cfg.saturations, _sat_float
+        )
+        # back to the world frame: ff + R_z(psi*) u_local
+        u += [ff[3 * i] + (c * ux - s * uy), ff[3 * i + 1] + (s * ux + c * uy), ff[3 * i + 2] + uz]
+        flags.append(fl)
+    return ControlOutput(u_world=np.array(u), saturation=(flags[0], flags[1]))
 
 
 def control_law_local(z_local: Array, cfg: ControllerConfig) -> Array:

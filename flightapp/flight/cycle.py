@@ -89,11 +89,18 @@ class FlightController:
         self.yaw_offsets = yaw_offsets
         self._yaw_hold: tuple[float, float] | None = None
         self._t_last: float | None = None
+        self._pending: _Pending | None = None
 
     def reset_integrators(self) -> None:
         self.xi = [0.0, 0.0]
 
-    def _integrate(self, t: float, z: FloatArray, ref: BarReference, cmd: MotionCommand) -> None:
+    def _integrate(
+        self,
+        t: float,
+        z: FloatArray,
+        targets: tuple[FloatArray, FloatArray],
+        cmd: MotionCommand,
+    ) -> None:
         if self._t_last is None:
             self._t_last = t
             return
@@ -101,7 +108,6 @@ class FlightController:
         self._t_last = t
         if not cmd.integrate or dt <= 0.0 or dt > 0.5:  # a gap longer than 0.5 s is not integrated
             return
-        targets = vehicle_reference_positions(self.cfg.params, ref)
         for i in (0, 1):
             err = float(z[M.POS[i]][2] - (targets[i][2] + cmd.offsets[i][2]))
             nxt = self.xi[i] + dt * err
@@ -109,13 +115,27 @@ class FlightController:
                 self.xi[i] = nxt
 
     def step(self, t: float, est: StateEstimate, cmd: MotionCommand) -> CycleOutput:
+        """One cycle: `step_setpoints` then `step_finish`."""
+        self.step_setpoints(t, est, cmd)
+        return self.step_finish()
+
+    def step_setpoints(
+        self, t: float, est: StateEstimate, cmd: MotionCommand
+    ) -> tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint]:
+        """The first half of a cycle: the law, the integrators and both setpoints, all the
+        runtime needs before it sends. `step_finish` must follow before the next cycle: it
+        computes the rest of the CycleOutput (tensions, cable lengths, errors)."""
         ref = cmd.reference
         z = est.z((self.xi[0], self.xi[1]))
-        self._integrate(t, z, ref, cmd)
+        targets = vehicle_reference_positions(self.cfg.params, ref)
+        self._integrate(t, z, targets, cmd)
         z_law = z.copy()
         for i in (0, 1):
-            z_law[M.POS[i]] -= cmd.offsets[i]
-            z_law[M.VEL[i]] -= cmd.offset_rates[i]
+            # subtracting the shared zero offset is exact: skip its numpy calls
+            if cmd.offsets[i] is not ZERO3:
+                z_law[M.POS[i]] -= cmd.offsets[i]
+            if cmd.offset_rates[i] is not ZERO3:
+                z_law[M.VEL[i]] -= cmd.offset_rates[i]
         z_law[M.XI1] = self.xi[0] * cmd.integral_scale
         z_law[M.XI2] = self.xi[1] * cmd.integral_scale
         cfg = self.cfg
@@ -140,27 +160,52 @@ class FlightController:
                     lim.min_thrust,
                 )
             )
+        setpoints = (sps[0], sps[1])
+        self._pending = _Pending(t, est, cmd, z, out, setpoints, targets, (self.xi[0], self.xi[1]))
+        return setpoints
+
+    def step_finish(self) -> CycleOutput:
+        """The second half of the cycle `step_setpoints` began: what only observers need."""
+        p = self._pending
+        if p is None:
+            raise RuntimeError("step_finish without step_setpoints")
+        self._pending = None
+        z, out, est, cmd, targets = p.z, p.out, p.est, p.cmd, p.targets
+        ref = cmd.reference
         tensions = M.tensions(z, out.u_world, self.cfg.params)
         cables = tuple(
             math.sqrt(float(q @ q)) for q in (M.cable_vector(z, self.cfg.params, i) for i in (0, 1))
         )
         n = est.n
-        targets = vehicle_reference_positions(self.cfg.params, ref)
         verr = tuple(
             float(np.linalg.norm(z[M.POS[i]] - targets[i] - cmd.offsets[i])) for i in (0, 1)
         )
         return CycleOutput(
-            t=t,
+            t=p.t,
             u_world=out.u_world,
-            setpoints=(sps[0], sps[1]),
+            setpoints=p.setpoints,
             saturation=out.saturation,
-            xi=(self.xi[0], self.xi[1]),
+            xi=p.xi,
             tensions=np.asarray(tensions, dtype=float),
             cable_length_measured=(cables[0], cables[1]),
             position_error=est.bar.position - np.asarray(ref.position),
             yaw_error=_wrap(math.atan2(float(n[1]), float(n[0])) - ref.yaw),
             vehicle_errors=(verr[0], verr[1]),
         )
+
+
+@dataclass(frozen=True, slots=True)
+class _Pending:
+    """What step_setpoints leaves for step_finish."""
+
+    t: float
+    est: StateEstimate
+    cmd: MotionCommand
+    z: FloatArray
+    out: ControlOutput
+    setpoints: tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint]
+    targets: tuple[FloatArray, FloatArray]
+    xi: tuple[float, float]
 
 
 def _wrap(a: float) -> float:

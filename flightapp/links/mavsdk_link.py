@@ -48,6 +48,7 @@ from flightapp.mavlink.modes import decode_param_value
 log = logging.getLogger(__name__)
 
 VISION_COVARIANCE = vision_covariance()
+_MavlinkMessage: Any = None  # mavsdk.plugins.mavlink_direct.MavlinkMessage, on first use
 
 
 class MavsdkLink(CommandLongActions):
@@ -197,14 +198,18 @@ class MavsdkLink(CommandLongActions):
 
     # -- send ------------------------------------------------------------------------------
     def _message(self, name: str, fields: dict[str, Any]) -> Any:
-        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        global _MavlinkMessage
+        if _MavlinkMessage is None:  # imported once, not on every setpoint
+            from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        return MavlinkMessage(
+            _MavlinkMessage = MavlinkMessage
+        st = self.settings
+        return _MavlinkMessage(
             name,
-            self.settings.own_system,
-            self.settings.own_component,
-            self.settings.target_system,
-            self.settings.target_component,
+            st.own_system,
+            st.own_component,
+            st.target_system,
+            st.target_component,
             json.dumps(fields),
         )
 
@@ -272,6 +277,7 @@ class MavsdkLink(CommandLongActions):
 
     def send_attitude_target(self, sp: AttitudeThrustSetpoint) -> None:
         self.counters.tx_setpoints += 1
+        q = sp.q_ned_frd
         self._send(
             "SET_ATTITUDE_TARGET",
             {
@@ -279,7 +285,7 @@ class MavsdkLink(CommandLongActions):
                 "target_system": self.settings.target_system,
                 "target_component": self.settings.target_component,
                 "type_mask": ATTITUDE_TARGET_IGNORE_BODY_RATES,
-                "q": [float(x) for x in sp.q_ned_frd],
+                "q": q.tolist() if type(q) is np.ndarray else [float(x) for x in q],
                 "body_roll_rate": 0.0,
                 "body_pitch_rate": 0.0,
                 "body_yaw_rate": 0.0,

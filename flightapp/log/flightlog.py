@@ -32,6 +32,25 @@ _OPEN_SCHEMA = json.dumps({"type": "object"}).encode()
 
 def to_jsonable(obj: Any) -> Any:
     """Dataclasses, numpy arrays and enums to JSON types; non-finite floats become null."""
+    # exact types first (the common case, ~10x cheaper than the isinstance chain below); every
+    # other type, and an array holding a non-finite value, takes the general path
+    t = type(obj)
+    if t is float:
+        return obj if math.isfinite(obj) else None
+    if t is str or t is int or t is bool or obj is None:
+        return obj
+    if t is dict:
+        return {k if type(k) is str else str(k): to_jsonable(v) for k, v in obj.items()}
+    if t is list or t is tuple:
+        return [to_jsonable(x) for x in obj]
+    if t is np.ndarray and obj.ndim == 1 and obj.dtype.kind in "fiub":
+        out = obj.tolist()  # Python floats / ints / bools
+        if obj.dtype.kind != "f" or math.isfinite(sum(out)):  # (an overflow just goes below)
+            return out
+    return _to_jsonable_general(obj)
+
+
+def _to_jsonable_general(obj: Any) -> Any:
     if is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: to_jsonable(getattr(obj, f.name)) for f in fields(obj)}
     if isinstance(obj, np.ndarray):
@@ -47,6 +66,25 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, list | tuple):
         return [to_jsonable(x) for x in obj]
     return obj
+
+
+class JsonBytes(bytes):
+    """A payload already encoded as the log's JSON (`encode_plain`): written as it is."""
+
+
+def encode_plain(payload: Any) -> JsonBytes:
+    """`payload` as the JSON FlightLogWriter.write would store, for a payload built of plain types
+    (dict with str keys, list, tuple, str, int, float, bool, None; float subclasses such as
+    numpy.float64 are fine): json.dumps without the to_jsonable pass. Anything else, and non-finite
+    floats (null in the log), goes through to_jsonable: the bytes are the same either way."""
+    try:
+        data = _dumps(payload, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError):
+        data = _dumps(to_jsonable(payload), separators=(",", ":"), allow_nan=False)
+    return JsonBytes(data.encode())
+
+
+_dumps = json.dumps
 
 
 class FlightLogWriter:
@@ -71,6 +109,9 @@ class FlightLogWriter:
             "flightapp", {"schema_version": str(SCHEMA_VERSION), **(metadata or {})}
         )
 
+    # the runtime encodes its per-cycle records itself (on its loop, after the setpoints went out)
+    encode = staticmethod(encode_plain)
+
     def _channel(self, topic: str) -> int:
         ch = self._channels.get(topic)
         if ch is None:
@@ -82,7 +123,10 @@ class FlightLogWriter:
         """Append one message at log time t (seconds on the flight's clock)."""
         if self._closed:
             raise RuntimeError("flight log is closed")
-        data = json.dumps(to_jsonable(payload), separators=(",", ":"), allow_nan=False).encode()
+        if type(payload) is JsonBytes:
+            data: bytes = payload
+        else:
+            data = json.dumps(to_jsonable(payload), separators=(",", ":"), allow_nan=False).encode()
         t_ns = max(0, round(t * 1e9))
         self._w.add_message(
             self._channel(topic), log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq

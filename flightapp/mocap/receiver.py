@@ -94,12 +94,25 @@ class ReceiverCounters:
 
 
 class NewestFrame:
-    """A one-slot mailbox: put() replaces, take_newer() waits for something newer than last taken."""
+    """A one-slot mailbox: put() replaces, take_newer() waits for something newer than last taken.
+
+    Or, without a task switch: a `consumer` callback, which the receiver calls synchronously once
+    it has published the newest frame of a wake-up (after draining its socket), and which takes
+    it with take_nowait()."""
 
     def __init__(self) -> None:
         self._value: MocapObservation | None = None
         self._event = asyncio.Event()
         self._taken_seq = 0
+        self.consumer: Callable[[], None] | None = None
+
+    def take_nowait(self) -> MocapObservation | None:
+        """The newest frame if it is newer than the last taken (and take it), else None."""
+        obs = self._value
+        if obs is None or obs.seq <= self._taken_seq:
+            return None
+        self._taken_seq = obs.seq
+        return obs
 
     def put(self, obs: MocapObservation) -> None:
         self._value = obs
@@ -166,6 +179,7 @@ class MocapReceiver(asyncio.DatagramProtocol):
         self._held: MocapFrame | None = None
         self._sock: socket.socket | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._draining = False  # inside _readable: the consumer runs once, after the drain
 
     async def open(self, host: str, port: int) -> int:
         """Bind a non-blocking UDP socket and read it from the loop.
@@ -200,15 +214,24 @@ class MocapReceiver(asyncio.DatagramProtocol):
         sock = self._sock
         if sock is None:
             return
-        for _ in range(MAX_DRAIN):
-            try:
-                data, addr = sock.recvfrom(MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError as exc:  # e.g. ICMP errors surfacing on the socket
-                log.debug("mocap socket error: %s", exc)
-                break
-            self.datagram_received(data, addr)
+        recvfrom = sock.recvfrom
+        received = self.datagram_received
+        self._draining = True
+        try:
+            for _ in range(MAX_DRAIN):
+                try:
+                    data, addr = recvfrom(MAX_DATAGRAM)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError as exc:  # e.g. ICMP errors surfacing on the socket
+                    log.debug("mocap socket error: %s", exc)
+                    break
+                received(data, addr)
+        finally:
+            self._draining = False
+        consumer = self.slot.consumer
+        if consumer is not None:
+            consumer()  # the newest frame of this wake-up, straight to the control cycle
 
     def datagram_received(self, data: bytes, addr: tuple[str | int, ...]) -> None:
         c = self.counters
@@ -287,6 +310,10 @@ class MocapReceiver(asyncio.DatagramProtocol):
         self.slot.put(obs)
         if self.on_frame is not None:
             self.on_frame(frame)
+        if not self._draining:  # a frame handed in by a stream client (or a test): now
+            consumer = self.slot.consumer
+            if consumer is not None:
+                consumer()
         return True
 
     def error_received(self, exc: Exception) -> None:

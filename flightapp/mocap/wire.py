@@ -238,30 +238,50 @@ def decode_frame(data: bytes | bytearray | memoryview) -> MocapFrame:
         raise MocapDecodeError(DecodeErrorReason.TOO_MANY_BODIES, str(n))
     if len(buf) != HEADER_SIZE + n * BODY_SIZE:
         raise MocapDecodeError(DecodeErrorReason.BAD_LENGTH, f"{len(buf)} bytes for {n} bodies")
-    conv = WireConvention.from_flags(flags)
+    conv = _CONVENTIONS[flags]  # flags checked above: 0..3
+    identity = flags == 0  # z up, metres: the wire is the world frame
     bodies: list[RigidBodyPose] = []
     seen: set[int] = set()
-    for k in range(n):
-        bid, bflags, raw, *vals = BODY.unpack_from(buf, HEADER_SIZE + k * BODY_SIZE)
+    names = _NAMES
+    isfinite = math.isfinite
+    sqrt = math.sqrt
+    # the length was checked: exactly n records follow the header
+    for bid, bflags, raw, x, y, z, qw, qx, qy, qz in BODY.iter_unpack(
+        memoryview(buf)[HEADER_SIZE:]
+    ):
         if bflags & ~BODY_FLAG_VALID:
             raise MocapDecodeError(DecodeErrorReason.BAD_FLAGS, f"body {bid}: {hex(bflags)}")
         if bid in seen:
             raise MocapDecodeError(DecodeErrorReason.DUPLICATE_ID, str(bid))
         seen.add(bid)
-        name = _decode_name(raw, bid)
-        if not all(math.isfinite(v) for v in vals):
+        name = names.get(raw)
+        if name is None:
+            name = _decode_name(raw, bid)
+            if len(names) >= _NAME_CACHE_SIZE:
+                names.clear()
+            names[raw] = name
+        # one sum is finite iff every term is, unless finite terms overflow: then term by term
+        if not isfinite(x + y + z + qw + qx + qy + qz) and not all(
+            isfinite(v) for v in (x, y, z, qw, qx, qy, qz)
+        ):
             raise MocapDecodeError(DecodeErrorReason.NON_FINITE, f"body {bid}")
-        qw, qx, qy, qz = vals[3:7]
-        qn = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qn = sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         if abs(qn - 1.0) > QUAT_NORM_TOL:
             raise MocapDecodeError(DecodeErrorReason.BAD_QUATERNION, f"body {bid}: |q| = {qn}")
-        p, q = wire_to_world(
-            (vals[0], vals[1], vals[2]), (qw / qn, qx / qn, qy / qn, qz / qn), conv
-        )
-        if not all(math.isfinite(v) for v in p):  # mm -> m cannot overflow, but stay strict
-            raise MocapDecodeError(DecodeErrorReason.NON_FINITE, f"body {bid}")
+        q = (qw / qn, qx / qn, qy / qn, qz / qn)
+        if identity:
+            p: Vec3 = (x, y, z)
+        else:
+            p, q = wire_to_world((x, y, z), q, conv)
+            if not all(isfinite(v) for v in p):  # mm -> m cannot overflow, but stay strict
+                raise MocapDecodeError(DecodeErrorReason.NON_FINITE, f"body {bid}")
         bodies.append(RigidBodyPose(bid, name, p, q, bool(bflags & BODY_FLAG_VALID)))
     return MocapFrame(fnum, ts, lat, tuple(bodies), conv)
+
+
+_CONVENTIONS = tuple(WireConvention.from_flags(f) for f in range(4))
+_NAMES: dict[bytes, str] = {}  # raw name field -> decoded name (valid ones only)
+_NAME_CACHE_SIZE = 256  # bounded: garbage names (a fuzzer, a broken sender) cannot grow it
 
 
 def _decode_name(raw: bytes, bid: int) -> str:

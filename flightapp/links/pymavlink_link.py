@@ -11,7 +11,11 @@ and unsigned incoming packets are rejected (counted as bad).
 from __future__ import annotations
 
 import asyncio
+import functools
+import hashlib
+import hmac
 import logging
+import struct
 import time
 from collections.abc import Callable
 from typing import Any
@@ -42,6 +46,26 @@ from flightapp.mavlink.url import parse_udp_url
 log = logging.getLogger(__name__)
 
 ATTITUDE_TARGET_IGNORE_BODY_RATES = 0b0000_0111
+
+# SET_ATTITUDE_TARGET packed directly (send_attitude_target), with pymavlink's own definitions
+_SAT_ID = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+_SAT_PAYLOAD: struct.Struct = mavlink.MAVLink_set_attitude_target_message.unpacker
+_SAT_CRC_EXTRA = bytes([mavlink.MAVLink_set_attitude_target_message.crc_extra])
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGN_HEAD = struct.Struct("<BQ")
+_MCRF4XX = getattr(mavlink, "mcrf4xx", None)  # fastcrc's, when pymavlink found it
+
+
+def _x25(buf: bytes) -> int:
+    """The MAVLink CRC of a packet without its STX, with SET_ATTITUDE_TARGET's crc_extra."""
+    if _MCRF4XX is not None:
+        return int(_MCRF4XX(_SAT_CRC_EXTRA, _MCRF4XX(buf[1:], 0xFFFF)))
+    crc = mavlink.x25crc(buf[1:])
+    crc.accumulate(_SAT_CRC_EXTRA)
+    return int(crc.crc)
+
+
 VISION_COVARIANCE = vision_covariance()
 
 # Telemetry flightapp asks for on connect: message id -> rate [Hz]
@@ -52,6 +76,31 @@ TELEMETRY_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
+
+
+_SIGN_TIMESTAMP = struct.Struct("<IH")  # 48-bit timestamp, 10 us units since 2015-01-01
+
+
+def check_signature_first(mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+    """pymavlink's MAVLink.check_signature with the order fixed: the signature is verified before
+    the stream's timestamp is recorded. pymavlink records it first, so one forged frame (no key
+    needed: any signature) claiming the autopilot's stream with a far-future timestamp made every
+    genuine frame after it "old" and locked the link out for good (found by fuzzing)."""
+    sg = mav.signing
+    digest = hashlib.sha256(sg.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+    if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+        return False
+    tlow, thigh = _SIGN_TIMESTAMP.unpack(msgbuf[-12:-6])
+    timestamp = tlow + (thigh << 32)
+    stream = (msgbuf[-13], src_system, src_component)
+    last = sg.stream_timestamps.get(stream)
+    if last is not None and timestamp <= last:
+        return False  # a replay
+    if last is None and timestamp + 6000 * 1000 < sg.timestamp:
+        return False  # a new stream more than a minute behind our clock
+    sg.stream_timestamps[stream] = timestamp
+    sg.timestamp = max(sg.timestamp, timestamp)
+    return True
 
 
 class PymavlinkLink(CommandLongActions):
@@ -81,6 +130,7 @@ class PymavlinkLink(CommandLongActions):
             # 10 us units since 2015-01-01, as the MAVLink signing spec asks
             sg.timestamp = int((unix_time() - 1420070400) * 1e5)
             sg.allow_unsigned_callback = None
+            self._mav.check_signature = functools.partial(check_signature_first, self._mav)
         self._ep = UdpEndpoint(parse_udp_url(settings.url), self._on_datagram)
         self._tracker = StatusTracker(
             settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
@@ -145,8 +195,14 @@ class PymavlinkLink(CommandLongActions):
 
     # -- receive ---------------------------------------------------------------------------
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        # UDP: a datagram holds whole packets. A truncated one must not leave bytes in the parser
+        # that swallow the next datagram's valid packet (found by fuzzing): start clean each time.
+        mav = self._mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         try:
-            msgs = self._mav.parse_buffer(data) or []
+            msgs = mav.parse_buffer(data) or []
         except Exception:
             self.counters.rx_bad += 1
             return
@@ -202,7 +258,9 @@ class PymavlinkLink(CommandLongActions):
 
     # -- send ------------------------------------------------------------------------------
     def _send(self, msg: Any) -> bool:
-        buf = msg.pack(self._mav)
+        mav = self._mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256  # as MAVLink.send() does: receivers count losses by seq
         if self._tlog is not None:
             self._tlog.write(self._unix_time(), buf)
         return self._ep.send(buf)
@@ -266,21 +324,70 @@ class PymavlinkLink(CommandLongActions):
         return None
 
     def send_attitude_target(self, sp: AttitudeThrustSetpoint) -> None:
-        q = [float(x) for x in sp.q_ned_frd]
+        """One SET_ATTITUDE_TARGET, on the wire first, then in the .tlog (the control cycle's hot
+        path: packed here, the same bytes as pymavlink's encoder, without its message object)."""
+        q = sp.q_ned_frd
+        q0, q1, q2, q3 = q.tolist() if type(q) is np.ndarray else [float(x) for x in q]
         self.counters.tx_setpoints += 1
-        self._send(
-            self._mav.set_attitude_target_encode(
-                self._time_boot_ms(),
-                self.settings.target_system,
-                self.settings.target_component,
-                ATTITUDE_TARGET_IGNORE_BODY_RATES,
-                q,
-                0.0,
-                0.0,
-                0.0,
-                float(sp.thrust),
-            )
+        buf = self._pack_attitude_target(self._time_boot_ms(), q0, q1, q2, q3, float(sp.thrust))
+        self._mav.seq = (self._mav.seq + 1) % 256
+        self._ep.send(buf)
+        if self._tlog is not None:
+            self._tlog.write(self._unix_time(), buf)
+
+    def _pack_attitude_target(
+        self, time_boot_ms: int, q0: float, q1: float, q2: float, q3: float, thrust: float
+    ) -> bytes:
+        """SET_ATTITUDE_TARGET (body rates ignored) as pymavlink's MAVLink_message._pack makes it
+        for this link's MAVLink object: MAVLink 2 header with its seq and ids, payload with the
+        trailing zeros trimmed, CRC with the message's crc_extra, and the signature (link id,
+        timestamp, SHA-256 of key + packet, the timestamp advanced) when signing is on."""
+        mav = self._mav
+        st = self.settings
+        payload = _SAT_PAYLOAD.pack(
+            time_boot_ms,
+            q0,
+            q1,
+            q2,
+            q3,
+            0.0,
+            0.0,
+            0.0,
+            thrust,
+            st.target_system,
+            st.target_component,
+            ATTITUDE_TARGET_IGNORE_BODY_RATES,
         )
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:
+            plen -= 1
+        if plen != len(payload):
+            payload = payload[:plen]
+        signing = mav.signing
+        sign = bool(signing.sign_outgoing)
+        buf = (
+            _V2_HEADER.pack(
+                253,
+                plen,
+                mavlink.MAVLINK_IFLAG_SIGNED if sign else 0,
+                0,
+                mav.seq,
+                mav.srcSystem,
+                mav.srcComponent,
+                _SAT_ID & 0xFFFF,
+                _SAT_ID >> 16,
+            )
+            + payload
+        )
+        buf += _CRC.pack(_x25(buf))
+        if sign:
+            buf += _SIGN_HEAD.pack(signing.link_id, signing.timestamp)[:7]
+            h = hashlib.new("sha256")
+            h.update(signing.secret_key)
+            h.update(buf)
+            buf += h.digest()[:6]
+            signing.timestamp += 1
+        return buf
 
     def send_vision(self, position_ned: FloatArray, rpy_ned: tuple[float, float, float]) -> None:
         p = np.asarray(position_ned, dtype=float)

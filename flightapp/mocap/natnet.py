@@ -354,7 +354,8 @@ def decode_frame_payload(
         t_us = round(mid * 1e6 / clock_hz)
         lat_us = max(0, round((tx - mid) * 1e6 / clock_hz))
     else:
-        t_us = round(ts * 1e6) if math.isfinite(ts) and ts >= 0 else 0
+        # ts * 1e6 overflows to inf for ts > ~1.8e302 (fuzzing): round(inf) raises
+        t_us = round(ts * 1e6) if math.isfinite(ts * 1e6) and ts >= 0 else 0
         lat_us = 0
     return MocapFrame(fnum, t_us, lat_us, tuple(bodies))
 

@@ -112,6 +112,8 @@ class MocapEmitter:
         self._frozen: dict[int, tuple[Vec3, Quat]] = {}
         self._freeze_pending: set[int] = set()
         self._delay: dict[int, float] = {}
+        self._extra_latency_s = 0.0  # stream-wide faults, on top of the configured latency
+        self._extra_jitter_s = 0.0
         self._history: deque[tuple[float, list[tuple[Vec3, Quat]]]] = deque()
         self._captured = 0
         self._sent = 0
@@ -139,7 +141,15 @@ class MocapEmitter:
         else:
             self._delay[body_id] = min(seconds, self.cfg.history_s)
 
+    def degrade_stream(self, latency_s: float = 0.0, jitter_std_s: float = 0.0) -> None:
+        """Every frame sent `latency_s` later, with `jitter_std_s` more jitter (0, 0 clears):
+        a congested network or an overloaded mocap PC. Frames already queued keep their times."""
+        self._extra_latency_s = latency_s
+        self._extra_jitter_s = jitter_std_s
+
     def clear_faults(self) -> None:
+        self._extra_latency_s = 0.0
+        self._extra_jitter_s = 0.0
         self._dropped_bodies.clear()
         self._frozen.clear()
         self._freeze_pending.clear()
@@ -244,9 +254,10 @@ class MocapEmitter:
             if cfg.dropout_prob > 0 and self._rng.random() < cfg.dropout_prob:
                 self._dropped += 1
                 continue
-            delay = cfg.latency_s
-            if cfg.jitter_std_s > 0:
-                delay = max(0.0, delay + self._rng.gauss(0.0, cfg.jitter_std_s))
+            delay = cfg.latency_s + self._extra_latency_s
+            jitter = cfg.jitter_std_s + self._extra_jitter_s
+            if jitter > 0:
+                delay = max(0.0, delay + self._rng.gauss(0.0, jitter))
             frame = MocapFrame(
                 frame.frame_number,
                 frame.timestamp_us,

@@ -397,6 +397,23 @@ class World:
         low = min(x[2] - half * abs(x[5]), x[2])
         return low <= self.cfg.ground.on_ground_eps
 
+    def contact_speeds(self) -> tuple[float, float, float]:
+        """Speeds of the lowest point of the bar (its lower tip) and of each vehicle [m/s]."""
+        x = self._x
+        half = 0.5 * self.cfg.bar_length
+        s = half if x[5] < 0 else -half  # the tip along +n is the lower one when n points down
+        # v_tip = v + w x (s n)
+        wx, wy, wz = x[9], x[10], x[11]
+        nx, ny, nz = s * x[3], s * x[4], s * x[5]
+        vx = x[6] + wy * nz - wz * ny
+        vy = x[7] + wz * nx - wx * nz
+        vz = x[8] + wx * ny - wy * nx
+        out = [math.sqrt(vx * vx + vy * vy + vz * vz)]
+        for i in (0, 1):
+            b = 12 + 12 * i + 3
+            out.append(math.sqrt(x[b] ** 2 + x[b + 1] ** 2 + x[b + 2] ** 2))
+        return out[0], out[1], out[2]
+
     def bar_truth(self) -> BarTruth:
         x = self._x
         n = np.array(x[3:6])

@@ -12,7 +12,7 @@ import asyncio
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from flightapp.clock import Clock
 from flightapp.config.loader import Mission
@@ -21,6 +21,7 @@ from flightapp.core.model import STATE_DIM
 from flightapp.core.thrust import ThrustModel
 from flightapp.sim.autopilot import (
     AutopilotConfig,
+    BatteryConfig,
     DropLink,
     Fault,
     LinkConfig,
@@ -41,6 +42,7 @@ from flightapp.sim.physics import (
     WorldConfig,
     on_ground_state,
 )
+from flightapp.sim.truth import SimOutcome, Touchdown, TruthRecorder, VehicleEnd
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +100,7 @@ class SimWorld:
         mocap_target: tuple[str, int] | None = None,
         seed: int | None = None,
         k_r_actual: tuple[float, float] | None = None,
+        signing_keys: tuple[bytes | None, bytes | None] = (None, None),
     ) -> None:
         self.mission = mission
         self.clock = clock
@@ -106,6 +109,10 @@ class SimWorld:
         gains = mission.gains()
         tms = mission.thrust_models()
         simc = cfg.sim
+        if simc is not None and simc.bar_mass_kg is not None:
+            # a bar heavier or lighter than configured (the fault suite's overweight bar)
+            k = simc.bar_mass_kg / params.m
+            params = replace(params, m=simc.bar_mass_kg, J=params.J * k)
         self.seed = seed if seed is not None else (simc.seed if simc is not None else 0)
         k_r = k_r_actual or (gains[0].k_r, gains[1].k_r)
         # the airframes' true thrust may differ from the configured model (calibration tests)
@@ -162,6 +169,8 @@ class SimWorld:
             if flavour == "ardupilot":  # as docs/field-kit.md asks
                 params_override["GUID_OPTIONS"] = 8.0  # thrust as thrust
                 params_override["GUID_TIMEOUT"] = 0.5  # stop following a stale target quickly
+                params_override["FS_GCS_ENABLE"] = 5.0  # flightapp gone: Land (Copter default: off)
+                params_override["SYSID_MYGCS"] = 245.0  # flightapp's system id is the GCS's
             if flavour == "px4":
                 params_override["COM_OBL_RC_ACT"] = (
                     4.0  # offboard loss: Land (Position needs our vision)
@@ -178,6 +187,11 @@ class SimWorld:
                     LinkConfig("gcs", 0, remote_port=gcs_port),
                 ],
                 params=params_override,
+                signing_key=signing_keys[i],  # the vehicle's key: it then rejects unsigned commands
+                # the battery's charge at start (sim.battery_pct; default full)
+                battery=BatteryConfig(
+                    initial_remaining=(simc.battery_pct.get(v.id, 100) if simc else 100) / 100.0
+                ),
             )
             self.autopilots.append(MockAutopilot(apc, self.world.vehicle_port(i), clock))
         self.api_ports = api_ports
@@ -189,6 +203,7 @@ class SimWorld:
         self.plan_started = asyncio.Event()
         self.plan_start_t = math.nan
         self.faults_applied: list[tuple[float, str]] = []
+        self.truth = TruthRecorder(self.vehicle_ids)
 
     def _poses(self) -> tuple[BodyPose, BodyPose, BodyPose]:
         poses = self.world.body_poses()
@@ -265,6 +280,13 @@ class SimWorld:
         """Apply a fault now; returns how to clear it (None: clears itself or is permanent)."""
         self.faults_applied.append((self.clock.now(), f"{f.kind} {f.target}"))
         log.warning("sim: fault %s on %s", f.kind, f.target)
+        if f.kind in ("mocap_latency", "mocap_jitter"):
+            assert f.delay is not None
+            if f.kind == "mocap_latency":
+                self.emitter.degrade_stream(latency_s=f.delay)
+            else:
+                self.emitter.degrade_stream(jitter_std_s=f.delay)
+            return self.emitter.degrade_stream
         if f.kind.startswith("mocap_"):
             body_id = 1 + (0 if f.target == "bar" else 1 + self.vehicle_ids.index(f.target))
             if f.kind == "mocap_drop":
@@ -297,6 +319,38 @@ class SimWorld:
         ap.inject(fault)
         return ap.clear_faults
 
+    def _record_truth(self) -> None:
+        w = self.world
+        speeds = w.contact_speeds()
+        self.truth.sample(
+            self.clock.now(),
+            w.bar_on_ground(),
+            speeds[0],
+            (w.vehicle_on_ground(0), w.vehicle_on_ground(1)),
+            (speeds[1], speeds[2]),
+            (self.autopilots[0].armed, self.autopilots[1].armed),
+        )
+
+    def outcome(self, t0: float = 0.0) -> SimOutcome:
+        """The ground truth now, with times relative to `t0` on the world's clock."""
+        rest = self.truth.at_rest_since
+        return SimOutcome(
+            vehicles=(self._vehicle_end(0), self._vehicle_end(1)),
+            bar_on_ground=self.world.bar_on_ground(),
+            touchdowns=tuple(
+                Touchdown(d.t - t0, d.body, d.speed_mps) for d in self.truth.touchdowns
+            ),
+            at_rest_since=None if rest is None else rest - t0,
+            faults=tuple((t - t0, what) for t, what in self.faults_applied),
+            cables_broken=self.world.cable_broken(),
+        )
+
+    def _vehicle_end(self, i: int) -> VehicleEnd:
+        ap = self.autopilots[i]
+        return VehicleEnd(
+            self.vehicle_ids[i], ap.armed, self.world.vehicle_on_ground(i), ap.mode.name
+        )
+
     async def _physics(self) -> None:
         t_phys = self.clock.now()
         while True:
@@ -311,4 +365,5 @@ class SimWorld:
                 self.backlog_dropped_s += target - t_phys
                 t_phys = target
             self.physics_steps += n
+            self._record_truth()
             await self.clock.sleep(0.002)

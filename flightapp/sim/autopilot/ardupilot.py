@@ -130,10 +130,28 @@ class ArduPilotFlavour(Flavour):
             and now - ap.attitude_target.t > ap.params.get("GUID_TIMEOUT")
         ):
             ap.attitude_target = None
+        self._gcs_failsafe(ap, now)
         if ap.armed and ap.mode.needs_position and not ap.estimate_valid():
             ap.in_failsafe = True
             ap.statustext(M.MAV_SEVERITY_CRITICAL, "EKF Failsafe: changed to LAND Mode")
             ap.set_mode(LAND, "EKF failsafe")
+
+    def gcs_system_id(self, ap: MockAutopilot) -> int | None:
+        return ap.params.get_int("SYSID_MYGCS")
+
+    def _gcs_failsafe(self, ap: MockAutopilot, now: float) -> None:
+        """ArduCopter's GCS failsafe: armed and flying, no HEARTBEAT from SYSID_MYGCS for
+        FS_GCS_TIMEOUT after one had been heard: FS_GCS_ENABLE's action (5 = Land)."""
+        action = ap.params.get_int("FS_GCS_ENABLE")
+        last = ap.last_gcs_heartbeat
+        if action == 0 or last is None or not ap.armed or ap.landed or ap.in_failsafe:
+            return
+        if now - last <= ap.params.get("FS_GCS_TIMEOUT"):
+            return
+        land = action in (4, 5, 7)  # 4 SmartRTL or Land, 5 Land, 7 Brake or Land: no SmartRTL path
+        ap.statustext(M.MAV_SEVERITY_CRITICAL, "GCS Failsafe")
+        ap.set_mode(LAND if land or not ap.estimate_valid() else RTL, "GCS failsafe")
+        ap.in_failsafe = True
 
     def attitude_throttle(
         self, ap: MockAutopilot, thrust: float, tilt_cos: float, dt: float

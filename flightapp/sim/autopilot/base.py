@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import math
 import time
@@ -74,6 +75,10 @@ class BatteryConfig:
     initial_remaining: float = 1.0
 
 
+HOVER_LEARN_TAU_S = 2.0  # time constant of the learned hover throttle [s]
+HOVER_LEARN_MAX_VZ = 0.3  # learn only while nearly level in height [m/s]
+
+
 @dataclass(slots=True)
 class AutopilotConfig:
     flavour: Literal["px4", "ardupilot"] = "px4"
@@ -82,7 +87,7 @@ class AutopilotConfig:
     component_id: int = 1
     links: list[LinkConfig] | None = None  # default: the flavour's SITL layout
     params: dict[str, float] = field(default_factory=dict)  # overrides of the defaults
-    signing_key: bytes | None = None  # 32-byte MAVLink 2 signing key
+    signing_key: bytes | None = field(default=None, repr=False)  # 32 bytes; never printed
     vision_timeout_s: float = 1.0  # estimate invalid this long after the last vision message
     control_rate_hz: float = 100.0
     telemetry_poll_s: float = 0.05  # max sleep of a telemetry loop (picks up interval changes)
@@ -249,6 +254,8 @@ class MockAutopilot:
         self._takeoff_target_z: float | None = None
         self._hold_yaw_enu = 0.0
         self._vz_integral = 0.0
+        self._hover_learned: float | None = None  # the hover-thrust estimate learned in flight
+        self.last_gcs_heartbeat: float | None = None
         self._last_control_t: float | None = None
         self._rate_att_enu: FloatArray | None = None
         self.battery_consumed_mah = (1.0 - self.config.battery.initial_remaining) * (
@@ -371,6 +378,15 @@ class MockAutopilot:
         rx.signing.allow_unsigned_callback = lambda _mav, msg_id: (
             msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS
         )
+        # signature before timestamp: pymavlink's order let one forged frame lock a GCS out
+        from flightapp.links.pymavlink_link import check_signature_first
+
+        rx.check_signature = functools.partial(check_signature_first, rx)
+        # one replay memory for all links (as ArduPilot's signing streams, shared by its channels):
+        # a signed command captured on one link must not be accepted again on another
+        for ls in self._links.values():
+            rx.signing.stream_timestamps = ls.rx.signing.stream_timestamps
+            break
 
     # ------------------------------------------------------------------ faults
     def inject(self, fault: Fault) -> None:
@@ -660,7 +676,10 @@ class MockAutopilot:
             if self._for_me(msg.target_system, msg.target_component):
                 self._handle_request_data_stream(link, msg)
         elif t == "HEARTBEAT":
-            pass  # partner bookkeeping is done by the link (heard())
+            # partner bookkeeping is done by the link (heard()); the GCS failsafe watches the
+            # heartbeats of the ground station's system id only (ArduPilot: SYSID_MYGCS)
+            if msg.get_srcSystem() == self.flavour.gcs_system_id(self):
+                self.last_gcs_heartbeat = self.now
         else:
             self.counters.rx_ignored += 1
 
@@ -1116,6 +1135,22 @@ class MockAutopilot:
             return
         att, thr = self._behaviour_output(tr, dt)
         self._command(ActuatorCommand(True, att, float(min(1.0, max(0.0, thr)))))
+        self._learn_hover(tr, dt)
+
+    def _learn_hover(self, tr: VehicleTruth, dt: float) -> None:
+        """Both autopilots learn the hover throttle in flight (PX4's hover thrust estimator,
+        MPC_USE_HTE; ArduCopter's MOT_HOVER_LEARN): with the bar's load the vehicle needs more
+        than its parameter says, and a LAND entered with the bare-airframe value sinks hard."""
+        if tr.on_ground or abs(float(tr.velocity[2])) > HOVER_LEARN_MAX_VZ or dt <= 0:
+            return
+        tilt_cos = float(tr.attitude[2, 2])
+        thr = self.last_cmd.throttle * max(0.5, tilt_cos)
+        h = (
+            self._hover_learned
+            if self._hover_learned is not None
+            else self.flavour.hover_throttle(self)
+        )
+        self._hover_learned = h + (thr - h) * min(1.0, dt / HOVER_LEARN_TAU_S)
 
     def _command(self, cmd: ActuatorCommand) -> None:
         self.last_cmd = cmd
@@ -1169,9 +1204,10 @@ class MockAutopilot:
 
     # --- the mock's own flight controllers (simple, world frame ENU) ---
     def _vz_enu(self, tr: VehicleTruth) -> float:
-        # vertical velocity: the estimate if valid, else the inertial/baro one (truth)
-        if self.estimate_valid() and self.estimate is not None:
-            return float(-self.estimate.velocity_ned[2])
+        # The EKF's vertical velocity is driven by the accelerometers at high bandwidth; vision and
+        # baro only correct its drift. Modelled as the true one. (Using the last vision-derived
+        # velocity instead, held for vision_timeout_s and differentiated from 30 Hz positions, made
+        # the climb-rate loop oscillate and a vehicle whose vision had stopped fall at ~5 m/s.)
         return float(tr.velocity[2])
 
     def climb_rate_throttle(self, vz_des_enu: float, tilt_cos: float, dt: float) -> float:
@@ -1181,7 +1217,11 @@ class MockAutopilot:
     def _climb_rate_throttle(
         self, tr: VehicleTruth, vz_des: float, tilt_cos: float, dt: float
     ) -> float:
-        hover = self.flavour.hover_throttle(self)
+        hover = (
+            self._hover_learned
+            if self._hover_learned is not None
+            else self.flavour.hover_throttle(self)
+        )
         err = vz_des - self._vz_enu(tr)
         self._vz_integral = max(-0.3, min(0.3, self._vz_integral + 1.0 * err * dt))
         thr = (hover + self._vz_integral + 0.25 * err) / max(0.5, tilt_cos)

@@ -132,6 +132,10 @@ class Flavour(ABC):
     def hover_throttle(self, ap: MockAutopilot) -> float:
         return 0.5
 
+    def gcs_system_id(self, ap: MockAutopilot) -> int | None:
+        """Whose HEARTBEATs the GCS failsafe watches (None: no GCS failsafe modelled)."""
+        return None
+
     def land_speed(self, ap: MockAutopilot) -> float:
         return 0.7
 

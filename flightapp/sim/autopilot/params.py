@@ -160,6 +160,8 @@ def ardupilot_params(system_id: int) -> list[ParamDef]:
             "bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust, not climb rate",
         ),
         ParamDef("GUID_TIMEOUT", 3.0, FLOAT, "guided attitude target timeout [s]"),
+        ParamDef("FS_GCS_ENABLE", 0, INT8, "GCS failsafe: 0 off (Copter default), 1 RTL, 5 Land"),
+        ParamDef("FS_GCS_TIMEOUT", 5.0, FLOAT, "GCS failsafe timeout [s]"),
         ParamDef("DISARM_DELAY", 10, INT8, "auto-disarm delay when landed [s]"),
         ParamDef("ARMING_CHECK", 1, INT32, "pre-arm checks (1 = all)"),
         ParamDef("ANGLE_MAX", 4500, INT16, "max lean angle [cdeg]"),

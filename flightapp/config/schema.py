@@ -102,6 +102,35 @@ class AutopilotLink(Strict):
     )
     system_id: Annotated[int, Field(strict=True, ge=1, le=255)] = 1
     component_id: Annotated[int, Field(strict=True, ge=0, le=255)] = 1
+    signing_key_file: NonEmptyText | None = Field(
+        None,
+        description="MAVLink 2 signing: a file holding the 32-byte key as 64 hex digits (relative "
+        "to the mission file); pymavlink backend only. The key itself never goes in YAML or logs",
+    )
+    signing_key_env: NonEmptyText | None = Field(
+        None, description="MAVLink 2 signing: the environment variable holding the key (64 hex)"
+    )
+
+    @model_validator(mode="after")
+    def _signing(self) -> AutopilotLink:
+        if self.signing_key_file is not None and self.signing_key_env is not None:
+            _raise([(("signing_key_file",), "give signing_key_file or signing_key_env, not both")])
+        if self.backend == "mavsdk" and (self.signing_key_file or self.signing_key_env):
+            field = "signing_key_file" if self.signing_key_file else "signing_key_env"
+            _raise(
+                [
+                    (
+                        (field,),
+                        "the mavsdk backend cannot sign (MAVSDK has no MAVLink 2 signing API); "
+                        "flightapp refuses rather than fly unsigned: use the pymavlink backend",
+                    )
+                ]
+            )
+        return self
+
+    @property
+    def signed(self) -> bool:
+        return self.signing_key_file is not None or self.signing_key_env is not None
 
     @model_validator(mode="after")
     def _url_matches_backend(self) -> AutopilotLink:
@@ -666,6 +695,56 @@ class SafetyConfig(Strict):
         description="largest accepted PX4 COM_OF_LOSS_T / ArduPilot GUID_TIMEOUT: how long an autopilot "
         "follows a stale setpoint when flightapp stops [s]",
     )
+    # preflight (flightapp/safety/preflight.py): judged with the bar on the ground, cables slack
+    battery_arm_pct: Annotated[int, Field(strict=True, ge=0, le=100)] = Field(
+        40, description="battery below this: arming refused [%]; must exceed battery_land_pct"
+    )
+    max_hover_thrust_fraction: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, gt=0, le=1)
+    ] = Field(
+        0.85,
+        description="a vehicle's hover share (its weight + its static tension) above this fraction "
+        "of its max thrust: arming refused",
+    )
+    min_mocap_rate_fraction: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, gt=0, le=1)
+    ] = Field(
+        0.9,
+        description="each body tracked at less than this fraction of mocap.rate_hz (measured over "
+        "1 s): arming refused",
+    )
+    preflight_geometry_tol_m: Positive = Field(
+        0.1,
+        description="tolerance of the geometry checks: cable reach (|p_i - (p + d_i n)| <= l_i + "
+        "this), bar level, bodies not below the floor [m]",
+    )
+    preflight_ground_height_m: Positive = Field(
+        0.5, description="the bar's and the vehicles' origins on the ground read at most this [m]"
+    )
+    preflight_attitude_tol_deg: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, gt=0, lt=90)
+    ] = Field(5.0, description="autopilot vs mocap roll and pitch must agree within this [deg]")
+    preflight_heading_tol_deg: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, gt=0, lt=180)
+    ] = Field(
+        10.0,
+        description="autopilot - mocap heading offset above this: arming refused (within it, the "
+        "offset is applied to the setpoints) [deg]",
+    )
+
+    @model_validator(mode="after")
+    def _battery_thresholds(self) -> SafetyConfig:
+        if self.battery_arm_pct <= self.battery_land_pct:
+            _raise(
+                [
+                    (
+                        ("battery_arm_pct",),
+                        f"{self.battery_arm_pct}% must exceed battery_land_pct = "
+                        f"{self.battery_land_pct}% (else a vehicle could take off already due to land)",
+                    )
+                ]
+            )
+        return self
 
 
 class SimDisturbance(Strict):
@@ -695,6 +774,8 @@ FaultKind = Literal[
     "mocap_drop",  # mocap: the body is reported as not tracked
     "mocap_freeze",  # mocap: the body's pose stops changing
     "mocap_delay",  # mocap: the body's pose is `delay` seconds old
+    "mocap_latency",  # mocap: every frame arrives `delay` seconds later (target 'mocap')
+    "mocap_jitter",  # mocap: arrival times jitter with std `delay` seconds (target 'mocap')
     "cable_break",  # physics: the vehicle's cable breaks
 ]
 _VEHICLE_FAULTS = (
@@ -706,12 +787,17 @@ _VEHICLE_FAULTS = (
     "cable_break",
 )
 
+_STREAM_FAULTS = ("mocap_latency", "mocap_jitter")
+
 
 class SimFault(Strict):
     """A fault injected into the SITL world (the safety supervisor's test bench)."""
 
     kind: FaultKind
-    target: NonEmptyText = Field(description="a vehicle id; for mocap faults also 'bar'")
+    target: NonEmptyText = Field(
+        description="a vehicle id; for mocap body faults also 'bar'; 'mocap' for the stream-wide "
+        "mocap_latency and mocap_jitter"
+    )
     at: NonNegative = Field(0.0, description="when [s], on the clock named by `clock`")
     clock: Literal["plan", "world"] = Field(
         "plan", description="plan: from the plan's start; world: from the SITL world's start"
@@ -722,10 +808,16 @@ class SimFault(Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> SimFault:
-        if self.kind == "mocap_delay" and self.delay is None:
-            raise ValueError("mocap_delay needs `delay`")
-        if self.kind != "mocap_delay" and self.delay is not None:
-            raise ValueError(f"`delay` is for mocap_delay, not {self.kind}")
+        delayed = ("mocap_delay", *_STREAM_FAULTS)
+        if self.kind in delayed and self.delay is None:
+            raise ValueError(f"{self.kind} needs `delay`")
+        if self.kind not in delayed and self.delay is not None:
+            raise ValueError(f"`delay` is for {', '.join(delayed)}, not {self.kind}")
+        if (self.kind in _STREAM_FAULTS) != (self.target == "mocap"):
+            raise ValueError(
+                f"{self.kind}: target 'mocap' is for the stream-wide faults "
+                f"({', '.join(_STREAM_FAULTS)}) and only for them"
+            )
         if self.kind in _VEHICLE_FAULTS and self.target == "bar":
             raise ValueError(f"{self.kind} needs a vehicle id as target, not 'bar'")
         return self
@@ -740,6 +832,10 @@ class SimConfig(Strict):
     mocap_noise_m: NonNegative = Field(0.0005, description="mocap position noise, std per axis [m]")
     mocap_noise_rad: NonNegative = Field(0.002, description="mocap orientation noise, std [rad]")
     mocap_latency_s: NonNegative = Field(0.002, description="capture -> send delay [s]")
+    bar_mass_kg: Positive | None = Field(
+        None,
+        description="the simulated bar's true mass [kg] (inertia scaled with it); default: bar.mass",
+    )
     disturbances: list[SimDisturbance] = Field(default_factory=list)
     faults: list[SimFault] = Field(default_factory=list)
     autopilot_params: dict[str, dict[NonEmptyText, Real]] = Field(
@@ -748,6 +844,10 @@ class SimConfig(Strict):
     thrust_scale: tuple[Positive, Positive] = Field(
         (1.0, 1.0),
         description="the simulated vehicles' true max thrust / the configured one (per vehicle)",
+    )
+    battery_pct: dict[str, Annotated[int, Field(strict=True, ge=0, le=100)]] = Field(
+        default_factory=dict,
+        description="vehicle id -> its mock autopilot's battery charge at start [%] (default full)",
     )
 
 
@@ -924,7 +1024,7 @@ class MissionConfig(SystemConfig):
                     (("disturbances", k, "body"), f"no body {d.body!r} (bar, {', '.join(ids)})")
                 )
         for k, f in enumerate(sim.faults):
-            if f.target != "bar" and f.target not in ids:
+            if f.target not in ("bar", "mocap") and f.target not in ids:
                 bad.append(
                     (("faults", k, "target"), f"no vehicle {f.target!r} (ids: {', '.join(ids)})")
                 )

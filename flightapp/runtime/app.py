@@ -31,21 +31,29 @@ import numpy as np
 from flightapp import frames
 from flightapp.clock import Clock
 from flightapp.config.loader import Mission
+from flightapp.config.schema import SafetyConfig
 from flightapp.core.analysis import analyze
 from flightapp.core.model import tension_at_equilibrium as M_static_tensions
 from flightapp.core.params import BarReference
 from flightapp.flight.cycle import CycleOutput, FlightController, MotionCommand, VehicleLimits
-from flightapp.flight.estimator import MocapEstimator, StateEstimate
+from flightapp.flight.estimator import (
+    FREEZE_FRAMES_LIVE,
+    MocapEstimator,
+    MocapGate,
+    StateEstimate,
+)
 from flightapp.flight.profile import MotionProfile, Phase, ProfileTiming
 from flightapp.flight.setpoints import AttitudeThrustSetpoint, force_to_setpoint
 from flightapp.flight.trajectory import PoseTarget, ReferenceTrajectory, Transition
 from flightapp.links.base import AutopilotStatus, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter
 from flightapp.mavlink.modes import Flavour, ModeIntent
-from flightapp.mocap.receiver import MocapObservation, MocapReceiver
+from flightapp.mocap.receiver import MocapObservation, MocapReceiver, find_body
+from flightapp.mocap.wire import MocapFrame
 from flightapp.runtime.events import EventKind, FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
 from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot
+from flightapp.safety import preflight
 from flightapp.safety.supervisor import Limits, Observations, Response, Supervisor, VehicleObs
 
 log = logging.getLogger(__name__)
@@ -54,6 +62,11 @@ MAV_LANDED_STATE_ON_GROUND = 1
 GUID_OPTIONS_THRUST_BIT = 1 << 3  # ArduCopter: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
 PX4_SAFE_OFFBOARD_LOSS_ACTIONS = (1, 4)  # COM_OBL_RC_ACT: Altitude, Land
 EV_CTRL_REQUIRED = 0b1011  # EKF2_EV_CTRL: horizontal position, vertical position, yaw
+MOCAP_RATE_WINDOW_S = 1.0  # preflight measures each body's mocap rate over this window
+
+
+ARDUPILOT_FS_GCS_LAND = 5  # FS_GCS_ENABLE: always Land
+ARDUPILOT_MAX_FS_GCS_TIMEOUT_S = 5.0  # ArduCopter's default
 
 
 class FlightOver(Exception):
@@ -95,6 +108,8 @@ class _State:
     last_cycle: CycleOutput | None = None
     last_est: StateEstimate | None = None
     last_obs: MocapObservation | None = None
+    # the mocap gate's verdict per body (bar, vehicle 1, vehicle 2) on the last frame
+    last_verdicts: tuple[str | None, str | None, str | None] = (None, None, None)
     events: list[FlightEvent] = field(default_factory=list)
 
 
@@ -156,7 +171,9 @@ class FlightRuntime:
         self.limits = (VehicleLimits(tms[0], max_tilt), VehicleLimits(tms[1], max_tilt))
         rate = mission.config.mocap.rate_hz if mission.config.mocap is not None else 100.0
         self.mocap_rate = rate
-        self.estimator = MocapEstimator(rate_hz=rate)
+        self.estimator = MocapEstimator(
+            rate_hz=rate, gate=MocapGate(freeze_frames=FREEZE_FRAMES_LIVE)
+        )
         self.controller = FlightController(self.ctrl_cfg, self.limits)
         traj, end = plan_trajectory(mission)
         self.profile = MotionProfile(self.params, traj, end, timing or ProfileTiming())
@@ -204,6 +221,11 @@ class FlightRuntime:
         self._frame_times: deque[float] = deque(maxlen=101)
 
     # -- events and records ---------------------------------------------------------------
+    @property
+    def t0(self) -> float:
+        """The flight's start on the injected clock: event times are relative to it."""
+        return self._t0
+
     def t_rel(self) -> float:
         return self.clock.now() - self._t0
 
@@ -358,19 +380,45 @@ class FlightRuntime:
                 f"mocap: no fresh pose of {', '.join(missing) or 'any body'} within {self.opt.mocap_timeout_s:g} s"
             )
             return fails
+        # the pure checks (flightapp/safety/preflight.py): each result has its value and limit
+        lim = self._preflight_limits()
+        results = await self._mocap_rate_checks(lim)
+        est = self.state.last_est
+        if est is None or not est.valid:  # lost during the rate window
+            fails += [r.message for r in preflight.failures(results)]
+            fails.append("mocap: poses went stale during preflight")
+            for f in fails:
+                self.event(EventKind.CHECK, f"FAILED {f}")
+            return fails
+        now = self.clock.now()
         for i, v in enumerate(self.vehicles):
             st = v.link.status()
-            if st.armed:
-                fails.append(f"{v.vid}: already armed")
-            if st.landed_state not in (0, MAV_LANDED_STATE_ON_GROUND):
-                fails.append(f"{v.vid}: not landed (landed_state {st.landed_state})")
-            if st.attitude_ned is not None:
-                yaw_ap_enu = frames.yaw_ned_to_enu(st.attitude_ned[2])
-                v.yaw_offset = frames.wrap_pi(yaw_ap_enu - est.vehicle_yaw(i))
-                self.event(
-                    EventKind.CHECK,
-                    f"{v.vid}: heading offset autopilot - mocap {math.degrees(v.yaw_offset):+.1f} deg",
+            results.append(preflight.check_link(v.vid, st.connected, st.heartbeat_age(now), lim))
+            results += preflight.check_ground_state(
+                v.vid, st.armed, st.landed_state, st.system_status
+            )
+            results.append(preflight.check_battery(v.vid, st.battery_remaining, lim))
+            att = preflight.check_attitude(v.vid, st.attitude_ned, est.vehicles[i].rotation, lim)
+            results += att
+            if st.attitude_ned is not None and all(r.passed for r in att if r.check == "heading"):
+                # within the limit: the measured offset is applied to the setpoints
+                v.yaw_offset = preflight.heading_offset(st.attitude_ned, est.vehicles[i].rotation)
+        ids = (self.vehicles[0].vid, self.vehicles[1].vid)
+        results += preflight.check_geometry(est, self.params, ids, lim)
+        for i, v in enumerate(self.vehicles):
+            share = float(
+                self.ctrl_cfg.params.vehicles[i].mass * self.params.g + self._static_tension(i)
+            )
+            results.append(
+                preflight.check_thrust_headroom(
+                    v.vid, share, self.limits[i].thrust_model.max_thrust, lim
                 )
+            )
+        for r in results:
+            if r.passed:
+                self.event(EventKind.CHECK, r.message)
+        fails += [r.message for r in preflight.failures(results)]
+        for v in self.vehicles:
             fails += await self._check_params(v)
             if v.flavour is Flavour.ARDUPILOT:
                 opts = await v.link.read_param("GUID_OPTIONS")
@@ -389,17 +437,53 @@ class FlightRuntime:
             self.event(
                 EventKind.CHECK, f"stability certificate holds (slowest Re = {rep.margin:+.3f} 1/s)"
             )
-        for i, v in enumerate(self.vehicles):
-            share = float(
-                self.ctrl_cfg.params.vehicles[i].mass * self.params.g + self._static_tension(i)
-            )
-            frac = share / self.limits[i].thrust_model.max_thrust
-            if frac > 0.85:
-                fails.append(f"{v.vid}: hover needs {100 * frac:.0f}% of max thrust (limit 85%)")
         self.controller.yaw_offsets = (self.vehicles[0].yaw_offset, self.vehicles[1].yaw_offset)
         for f in fails:
             self.event(EventKind.CHECK, f"FAILED {f}")
         return fails
+
+    def _preflight_limits(self) -> preflight.PreflightLimits:
+        s = self.mission.config.safety or SafetyConfig()
+        return preflight.PreflightLimits(
+            max_heartbeat_age_s=s.link_lost_s,
+            min_mocap_rate_fraction=s.min_mocap_rate_fraction,
+            geometry_tol_m=s.preflight_geometry_tol_m,
+            ground_height_m=s.preflight_ground_height_m,
+            attitude_tol_deg=s.preflight_attitude_tol_deg,
+            heading_tol_deg=s.preflight_heading_tol_deg,
+            battery_arm_pct=s.battery_arm_pct,
+            max_hover_thrust_fraction=s.max_hover_thrust_fraction,
+        )
+
+    async def _mocap_rate_checks(
+        self, lim: preflight.PreflightLimits
+    ) -> list[preflight.CheckResult]:
+        """Count, over MOCAP_RATE_WINDOW_S, the frames in which each body is tracked (the
+        receiver's frame hook, chained to any other listener and restored afterwards)."""
+        names = self.receiver.bodies.names()
+        seen: tuple[set[int], set[int], set[int]] = (set(), set(), set())
+        prev = self.receiver.on_frame
+
+        def count(frame: MocapFrame) -> None:
+            for k, name in enumerate(names):
+                b = find_body(frame.bodies, name)
+                if b is not None and b.valid:
+                    seen[k].add(frame.frame_number)  # a set: split (Vicon) frames count once
+            if prev is not None:
+                prev(frame)
+
+        self.receiver.on_frame = count
+        try:
+            await self.clock.sleep(MOCAP_RATE_WINDOW_S)
+        finally:
+            self.receiver.on_frame = prev
+        labels = (names[0], self.vehicles[0].vid, self.vehicles[1].vid)
+        return [
+            preflight.check_mocap_rate(
+                labels[k], len(seen[k]), MOCAP_RATE_WINDOW_S, self.mocap_rate, lim
+            )
+            for k in range(3)
+        ]
 
     async def _check_params(self, v: _VehicleRuntime) -> list[str]:
         """The autopilot's safety-relevant parameters, read back and judged (docs/field-kit.md)."""
@@ -435,6 +519,26 @@ class FlightRuntime:
             if tmo is not None and tmo > max_loss:
                 fails.append(
                     f"{v.vid}: GUID_TIMEOUT = {tmo:g} s > {max_loss:g} s: the vehicle would follow a stale attitude that long"
+                )
+            # If flightapp dies, GUID_TIMEOUT only levels the vehicle: it would hover on, blind, until
+            # its battery failsafe. The GCS failsafe must land it, watching flightapp's heartbeats.
+            fs = await read("FS_GCS_ENABLE")
+            if fs is not None and int(fs) != ARDUPILOT_FS_GCS_LAND:
+                fails.append(
+                    f"{v.vid}: FS_GCS_ENABLE = {int(fs)}: must be 5 (Land), or the vehicle hovers on "
+                    "when flightapp stops"
+                )
+            gcs = await read("SYSID_MYGCS")
+            own = v.link.settings.own_system
+            if gcs is not None and int(gcs) != own:
+                fails.append(
+                    f"{v.vid}: SYSID_MYGCS = {int(gcs)}: the GCS failsafe must watch flightapp's "
+                    f"system id {own}"
+                )
+            fs_t = await read("FS_GCS_TIMEOUT")
+            if fs_t is not None and fs_t > ARDUPILOT_MAX_FS_GCS_TIMEOUT_S:
+                fails.append(
+                    f"{v.vid}: FS_GCS_TIMEOUT = {fs_t:g} s > {ARDUPILOT_MAX_FS_GCS_TIMEOUT_S:g} s"
                 )
         return fails
 
@@ -519,6 +623,7 @@ class FlightRuntime:
                     battery_pct=ls.battery_remaining,
                     position=_t3(est.vehicles[i].position),
                     height_m=float(est.vehicles[i].position[2]) - self.profile.ground_height(i),
+                    thrust_limited=sp is not None and sp.thrust_saturated,
                 )
             )
         return Observations(
@@ -619,58 +724,114 @@ class FlightRuntime:
 
     # -- tasks -------------------------------------------------------------------------------
     async def _control_task(self) -> None:
+        """Each newest frame: the estimator, then the cycle. They run in the receiver's own
+        callback (NewestFrame.consumer), right after it drained its socket, instead of in a task
+        it would wake: no event-loop iteration (and nothing else the loop has ready) between a
+        frame and its setpoints. This task owns that consumer: an exception in a cycle is raised
+        here, into the TaskGroup; cancelling the task removes the consumer, and cycles stop.
+
+        Once the vehicles are armed, every object the program has made so far is frozen out of
+        the garbage collector's reach (gc.freeze): a full collection would otherwise walk them
+        all (tens of ms on this kind of host) in the middle of the flight; what the flight
+        allocates is still collected."""
+        import gc
+
         period = 0.0 if self.opt.control_rate_hz is None else 1.0 / self.opt.control_rate_hz
         t_last = -math.inf
-        while True:
-            obs = await self.receiver.slot.take_newer()
-            t = obs.t_arrival
-            self.estimator.update(t, obs.bar, obs.vehicles[0], obs.vehicles[1])
-            self.state.last_obs = obs
-            self._frame_times.append(t)
-            if t - t_last < 0.9 * period:
-                continue
-            t_last = t
-            est = self.estimator.estimate(t)
-            self.state.last_est = est
-            self._cycle(t, est, obs)
+        # set after each frame handled; shared with the vision task (whichever starts first makes it)
+        cycle_done: asyncio.Event = self.__dict__.setdefault("_cycle_done", asyncio.Event())
+        slot = self.receiver.slot
+        estimator, state, frame_times = self.estimator, self.state, self._frame_times
+        failed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        frozen = False
+
+        def on_frame() -> None:
+            nonlocal t_last, frozen
+            obs = slot.take_nowait()
+            if obs is None or failed.done():
+                return
+            try:
+                t = obs.t_arrival
+                verdicts = estimator.update(t, obs.bar, obs.vehicles[0], obs.vehicles[1])
+                state.last_obs = obs
+                state.last_verdicts = verdicts
+                if "reacquired" in verdicts:
+                    self._note_reacquired(verdicts)
+                frame_times.append(t)
+                if t - t_last >= 0.9 * period:
+                    t_last = t
+                    est = estimator.estimate(t)
+                    state.last_est = est
+                    self._cycle(t, est, obs)
+                cycle_done.set()  # the vision task sends right after a cycle, never into one
+                if not frozen and state.flying:
+                    gc.freeze()
+                    frozen = True
+            except Exception as exc:
+                slot.consumer = None
+                failed.set_exception(exc)
+
+        slot.consumer = on_frame
+        try:
+            on_frame()  # a frame already waiting
+            await failed
+        finally:
+            if slot.consumer is on_frame:
+                slot.consumer = None
 
     def _cycle(self, t: float, est: StateEstimate, obs: MocapObservation) -> None:
-        """One control cycle. Synchronous on purpose: nothing here awaits, so nothing interleaves."""
+        """One control cycle. Synchronous on purpose: nothing here awaits, so nothing interleaves.
+
+        The setpoints go out first: before them only what gates a send (a stale or incomplete
+        estimate, not streaming, aborted) and what they are made of (the profile's command, the
+        law, both setpoints); after them what only observers need (the rest of the cycle's output:
+        tensions, cable lengths, errors; the statistics; the supervisor, whose decision gates the
+        next cycle's send as it always did; the log record, encoded here on the loop so that no
+        thread holds the interpreter while the next frame comes in)."""
         self.stats.cycles += 1
-        if not est.valid or not self.state.streaming:
+        st = self.state
+        if not est.valid or not st.streaming:
             return
-        phase = self.profile.phase
+        profile = self.profile
+        phase = profile.phase
         if phase is not self._phase_seen:
             self._phase_seen = phase
-            if self.profile.transitions:
-                self.event(EventKind.PHASE, f"{phase.value}: {self.profile.transitions[-1][2]}")
-        if self.state.flying and not self.state.aborted:
-            cmd = self.profile.command(t, est)
-            out = self.controller.step(t, est, cmd)
-            sps = out.setpoints
-            self.state.last_cycle = out
-            if phase is Phase.PLAN:  # bar airborne, cables taut: the tension formula holds
-                for i in (0, 1):
-                    self.stats.tensions[i].add(float(out.tensions[i]))
-                self.stats.add_error(
-                    float(np.linalg.norm(out.position_error)), math.degrees(out.yaw_error)
-                )
-        elif self.state.aborted:
+            if profile.transitions:
+                self.event(EventKind.PHASE, f"{phase.value}: {profile.transitions[-1][2]}")
+        cmd: MotionCommand | None
+        if st.flying and not st.aborted:
+            cmd = profile.command(t, est)
+            sps = self.controller.step_setpoints(t, est, cmd)
+        elif st.aborted:
             return  # the autopilots fly now; sending would fight them
         else:
             sps = self._idle_setpoints(est)
             cmd = None
-            out = None
-        for v, sp in zip(self.vehicles, sps, strict=True):
-            v.link.send_attitude_target(sp)
-            v.last_sp = sp
+        v0, v1 = self.vehicles
+        v0.link.send_attitude_target(sps[0])
+        v1.link.send_attitude_target(sps[1])
         latency = self.clock.now() - obs.t_arrival
+        # -- both setpoints are on the wire: the rest is for observers ---------------------
+        v0.last_sp, v1.last_sp = sps
+        out = None
+        if cmd is not None:
+            out = self.controller.step_finish()
+            st.last_cycle = out
+            if phase is Phase.PLAN:  # bar airborne, cables taut: the tension formula holds
+                tensions = out.tensions
+                self.stats.tensions[0].add(float(tensions[0]))
+                self.stats.tensions[1].add(float(tensions[1]))
+                self.stats.add_error(
+                    float(np.linalg.norm(out.position_error)), math.degrees(out.yaw_error)
+                )
         self._latencies.append(latency)
         self._t_last_cycle = t
         self._supervise(t)
-        rec = _control_record(t, self.profile.phase, obs, est, cmd, out, sps, latency)
-        rec["plan_t"] = self.profile.plan_time(t)
-        self.record("/control", rec)
+        if self.log is not None:
+            rec = _control_record(
+                t, profile.phase, obs, est, cmd, out, sps, latency, profile.plan_time(t)
+            )
+            self.record("/control", self.log.encode(rec))
 
     def _idle_setpoints(
         self, est: StateEstimate
@@ -690,28 +851,49 @@ class FlightRuntime:
             )
         return out[0], out[1]
 
+    def _note_reacquired(self, verdicts: tuple[str | None, str | None, str | None]) -> None:
+        names = (self.receiver.bodies.bar, *self.receiver.bodies.vehicles)
+        for name, v in zip(names, verdicts, strict=True):
+            if v == "reacquired":
+                self.event(EventKind.FAULT, f"mocap: {name} jumped; re-acquired at its new pose")
+
     async def _vision_task(self) -> None:
+        """At vision_rate_hz, each vehicle's newest mocap pose to its autopilot, sent right after
+        a control cycle: the loop then has most of a frame period before the next frame, so these
+        sends never stand between a frame and its setpoints."""
         period = 1.0 / self.opt.vision_rate_hz
         last_seq = 0
+        cycle_done: asyncio.Event = self.__dict__.setdefault("_cycle_done", asyncio.Event())
         while True:
             await self.clock.sleep(period)
+            cycle_done.clear()
+            await cycle_done.wait()  # no frame, no cycle: nothing new to send either
             obs = self.state.last_obs
             if obs is None or obs.seq == last_seq:
                 continue  # never re-send an old pose: a stale estimate is worse than none
             last_seq = obs.seq
-            for v, pose in zip(self.vehicles, obs.vehicles, strict=True):
-                if pose is None:
-                    continue
+            gate = self.state.last_verdicts[1:]
+            for v, pose, verdict in zip(self.vehicles, obs.vehicles, gate, strict=True):
+                if pose is None or verdict not in ("ok", "reacquired"):
+                    continue  # the gate rejected it (a jump, a frozen pose): not the autopilot's
                 R = frames.rot_enu_flu_to_ned_frd(frames.quat_to_rot(pose.q_wxyz))
                 v.link.send_vision(frames.enu_to_ned(pose.position), frames.euler_zyx_from_rot(R))
 
     async def _logger_task(self) -> None:
+        """Every 0.1 s (on the flight's clock), what the queue holds goes to the file in one
+        worker-thread call: one hand-over per batch, not one per record (each wakes the loop and
+        lets the thread take the interpreter while a frame may be coming in). The /control
+        records arrive encoded; the thread only appends them to the MCAP file."""
         if self.log is None:
             await asyncio.Event().wait()
+        q = self._log_q
         while True:
-            batch = [await self._log_q.get()]
-            while not self._log_q.empty() and len(batch) < 500:
-                batch.append(self._log_q.get_nowait())
+            await self.clock.sleep(0.1)  # a cancellation here takes nothing out of the queue
+            if q.empty():
+                continue
+            batch: list[tuple[str, float, Any]] = []
+            while not q.empty() and len(batch) < 5000:
+                batch.append(q.get_nowait())
             # shielded: a cancellation must not abandon a batch half written in its thread
             self._write_in_flight = asyncio.ensure_future(
                 asyncio.to_thread(self._write_batch, batch)
@@ -731,6 +913,8 @@ class FlightRuntime:
         batch = []
         while not self._log_q.empty():
             batch.append(self._log_q.get_nowait())
+        names = (self.receiver.bodies.bar, *self.receiver.bodies.vehicles)
+        self.record("/mocap/gate", self.estimator.gate_counts((names[0], names[1], names[2])))
         self.record("/summary", self._summary().as_json())
         while not self._log_q.empty():
             batch.append(self._log_q.get_nowait())
@@ -932,30 +1116,40 @@ def _control_record(
     out: CycleOutput | None,
     sps: tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint],
     latency: float,
+    plan_t: float | None = None,
 ) -> dict[str, Any]:
+    """The /control record (docs/runtime.md), of plain types: arrays as lists, so that it encodes
+    without a to_jsonable pass (the log's bytes are the same either way)."""
+    ndarray = np.ndarray
+
+    def _plain(a: Any) -> Any:  # a numpy array as a list of Python numbers
+        return a.tolist() if type(a) is ndarray else a
+
+    bar = est.bar
+    vs = est.vehicles
     rec: dict[str, Any] = {
         "t": t,
         "phase": phase.value,
         "frame": obs.frame_number,
         "latency_s": latency,
         "bar": {
-            "p": est.bar.position,
-            "v": est.bar.velocity,
-            "n": est.n,
-            "w": est.omega,
-            "age": est.bar.age,
+            "p": _plain(bar.position),
+            "v": _plain(bar.velocity),
+            "n": _plain(est.n),
+            "w": _plain(est.omega),
+            "age": bar.age,
         },
         "vehicles": [
             {
-                "p": est.vehicles[i].position,
-                "v": est.vehicles[i].velocity,
-                "r": est.vehicles[i].rotation[:, 2],
+                "p": _plain(vs[i].position),
+                "v": _plain(vs[i].velocity),
+                "r": _plain(vs[i].rotation[:, 2]),
             }
             for i in (0, 1)
         ],
         "setpoints": [
             {
-                "q": sp.q_ned_frd,
+                "q": _plain(sp.q_ned_frd),
                 "thrust": sp.thrust,
                 "thrust_n": sp.thrust_n,
                 "tilt": sp.tilt,
@@ -972,14 +1166,15 @@ def _control_record(
             "load": cmd.load_fraction,
         }
     if out is not None:
-        rec["u"] = out.u_world
+        rec["u"] = _plain(out.u_world)
         rec["xi"] = out.xi
-        rec["tensions"] = out.tensions
+        rec["tensions"] = _plain(out.tensions)
         rec["cables"] = out.cable_length_measured
-        rec["err"] = {"p": out.position_error, "yaw": out.yaw_error}
+        rec["err"] = {"p": _plain(out.position_error), "yaw": out.yaw_error}
         rec["saturation"] = [
             {"x": s.x, "y": s.y, "z": s.z, "i": s.integral} for s in out.saturation
         ]
+    rec["plan_t"] = plan_t
     return rec
 
 

@@ -5,6 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the product does not import the simulator at run time
+    from flightapp.sim.truth import SimOutcome
 
 
 class EventKind(Enum):
@@ -75,9 +79,10 @@ class FlightSummary:
     tension_max_N: dict[str, float | None]
     events: tuple[FlightEvent, ...]
     log: str | None
+    sim: SimOutcome | None = None  # SITL only: the world's ground truth at the end
 
     def as_json(self) -> dict[str, object]:
-        return {
+        doc: dict[str, object] = {
             "completed": self.completed,
             "aborted": self.aborted,
             "abort_reason": self.abort_reason,
@@ -90,3 +95,6 @@ class FlightSummary:
             "events": [e.as_json() for e in self.events],
             "log": self.log,
         }
+        if self.sim is not None:
+            doc["sim"] = self.sim.as_json()
+        return doc

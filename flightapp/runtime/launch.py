@@ -8,9 +8,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import signal
 import socket
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from flightapp.clock import Clock, WallClock
@@ -24,6 +25,9 @@ from flightapp.runtime.events import FlightSummary
 from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
 
 log = logging.getLogger(__name__)
+
+
+SETTLE_S = 30.0  # SITL: how long the world may take to come to rest after the app's end [s]
 
 
 class LaunchError(Exception):
@@ -49,12 +53,51 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
+def signing_key(mission: Mission, i: int) -> bytes | None:
+    """Vehicle i's MAVLink 2 signing key from its key file or environment variable (None: unsigned).
+    Errors name the file or variable and the problem, never the key."""
+    v = mission.config.vehicles[i]
+    where = f"vehicles[{i}].link"
+    if v.link.signing_key_file is not None:
+        path = Path(v.link.signing_key_file)
+        if not path.is_absolute():
+            path = mission.path.parent / path
+        source = f"{where}.signing_key_file {str(path)!r}"
+        try:
+            text = path.read_text().strip()
+        except OSError as exc:
+            raise LaunchError(f"{source}: {exc.strerror or exc}") from None
+    elif v.link.signing_key_env is not None:
+        source = f"{where}.signing_key_env ${v.link.signing_key_env}"
+        text = os.environ.get(v.link.signing_key_env, "").strip()
+        if not text:
+            raise LaunchError(f"{source}: not set")
+    else:
+        return None
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise LaunchError(f"{source}: not hex digits (64 expected)") from None
+    if len(key) != 32:
+        raise LaunchError(f"{source}: {len(key)} bytes, a MAVLink 2 signing key has 32")
+    return key
+
+
 def link_settings(
-    mission: Mission, urls: tuple[str, str] | None, backends: tuple[str, str] | None
+    mission: Mission,
+    urls: tuple[str, str] | None,
+    backends: tuple[str, str] | None,
+    keys: tuple[bytes | None, bytes | None] | None = None,
 ) -> tuple[LinkSettings, LinkSettings]:
     out = []
     for i, v in enumerate(mission.config.vehicles):
         backend = backends[i] if backends is not None else v.link.backend
+        key = keys[i] if keys is not None else signing_key(mission, i)
+        if key is not None and backend == Backend.MAVSDK.value:
+            raise LaunchError(
+                f"{v.id}: signed link on the mavsdk backend: MAVSDK cannot sign, and flightapp "
+                "does not fly a signed vehicle unsigned (use the pymavlink backend)"
+            )
         out.append(
             LinkSettings(
                 vehicle_id=v.id,
@@ -63,6 +106,7 @@ def link_settings(
                 url=urls[i] if urls is not None else v.link.url,
                 target_system=v.link.system_id,
                 target_component=v.link.component_id,
+                signing_key=key,
             )
         )
     return out[0], out[1]
@@ -102,6 +146,9 @@ async def fly(
         clock = LoopClock(speed)
     else:
         clock = WallClock()
+    # every check that can refuse the launch runs before anything is opened or bound
+    keys = (signing_key(mission, 0), signing_key(mission, 1))
+    link_settings(mission, None, opts.backends, keys)
     inbox = inbox or CommandInbox()
     log_path = default_log_path(mission, opts.log_dir)
     flight_log = FlightLogWriter(log_path, metadata={"mission": mission.name, "sim": str(opts.sim)})
@@ -135,14 +182,13 @@ async def fly(
             api_ports=api_ports,
             gcs_port=gcs_port,
             mocap_target=("127.0.0.1", mocap_port),
+            signing_keys=keys,
         )
         urls = (f"udpin://127.0.0.1:{api_ports[0]}", f"udpin://127.0.0.1:{api_ports[1]}")
-    settings = link_settings(mission, urls, opts.backends)
+    settings = link_settings(mission, urls, opts.backends, keys)
     links = (make_link(settings[0], clock, tlogs[0]), make_link(settings[1], clock, tlogs[1]))
     rt_opts = opts.runtime
     if opts.control_socket and rt_opts.control_socket is None:
-        from dataclasses import replace
-
         from flightapp.runtime.ipc import default_socket_path
 
         rt_opts = replace(rt_opts, control_socket=default_socket_path(mission.name))
@@ -182,11 +228,17 @@ async def _fly_with_world(runtime: FlightRuntime, world: object) -> FlightSummar
             _schedule_disturbances(runtime, world), name="sim-disturbances"
         )
         try:
-            return await runtime.run()
+            summary = await runtime.run()
         finally:
             plan_watch.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await plan_watch
+        # The app may have ended without knowing the world's state (a lost link); in SITL we can
+        # look: let the autopilots' own landing finish, then report the truth with the summary.
+        t_end = runtime.clock.now() + SETTLE_S
+        while not world.outcome().safe and runtime.clock.now() < t_end:
+            await runtime.clock.sleep(0.1)
+        return replace(summary, sim=world.outcome(runtime.t0))
     finally:
         world_task.cancel()
         with contextlib.suppress(asyncio.CancelledError):

@@ -55,6 +55,7 @@ class Limits:
     land_position_error_m: float = 1.5
     excursion_debounce_s: float = 0.5
     saturation_warn_s: float = 2.0
+    thrust_limit_land_s: float = 2.0  # a vehicle at its thrust limit this long: land
     battery_land_pct: int = 15
     hold_timeout_s: float = 60.0  # a HOLD no operator answers: land
     in_flight_height_m: float = 0.3  # a vehicle higher than this above its take-off spot is flying
@@ -76,6 +77,7 @@ class VehicleObs:
     height_m: float = (
         10.0  # above its take-off spot [m]: an autopilot may disarm a vehicle that landed
     )
+    thrust_limited: bool = False  # its setpoint asks for more than its maximum thrust
 
 
 @dataclass(frozen=True, slots=True)
@@ -297,6 +299,19 @@ RULES: tuple[Rule, ...] = (
             else None
         ),
         "a vehicle closer to its attachment than its cable length (slack)",
+    ),
+    Rule(
+        "thrust_limit",
+        Response.LAND,
+        lambda lim: lim.thrust_limit_land_s,
+        lambda o, lim: (
+            _any_vehicle(
+                o, lambda v: v.thrust_limited, "at its thrust limit: cannot carry its share"
+            )
+            if o.airborne
+            else None
+        ),
+        "a vehicle at its maximum thrust for thrust_limit_land_s (an overweight bar, a failing motor)",
     ),
     Rule(
         "battery_low",

@@ -121,6 +121,20 @@ TABLE = [
     ("bar swinging fast", bar(bar_rate=3.0), 1.0, Response.HOLD, "bar_swing"),
     ("battery low", veh(1, battery_pct=10), 1.5, Response.LAND, "battery_low"),
     ("saturated 3 s", veh(0, saturated=True), 3.0, Response.WARN, "saturated"),
+    (
+        "at the thrust limit 2.5 s",
+        veh(1, saturated=True, thrust_limited=True),
+        2.5,
+        Response.LAND,
+        "thrust_limit",
+    ),
+    (
+        "at the thrust limit 1 s",
+        veh(1, saturated=True, thrust_limited=True),
+        1.0,
+        Response.OK,
+        "",
+    ),
     ("control cycle 60 ms late", bar(loop_gap_s=0.06), 0.05, Response.WARN, "loop_late"),
 ]
 _RULE = {r.name: r for r in RULES}

@@ -301,12 +301,20 @@ def _add_sim(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds"
     )
+    p.add_argument(
+        "--outcome",
+        default=None,
+        metavar="FILE.json",
+        help="at the end, write the world's ground truth (armed, on the ground, touchdown speeds)",
+    )
     p.set_defaults(run=_run_sim)
 
 
 def _run_sim(args: argparse.Namespace) -> int:
     import asyncio
     import contextlib
+    import json
+    from pathlib import Path
 
     mission = _load_mission(args)
     if mission is None:
@@ -319,6 +327,8 @@ def _run_sim(args: argparse.Namespace) -> int:
 
     from flightapp.clock import Clock, WallClock
     from flightapp.sim.world import SimWorld, mission_api_ports
+
+    ending: list[dict[str, object]] = []
 
     async def main() -> None:
         clock: Clock
@@ -341,6 +351,9 @@ def _run_sim(args: argparse.Namespace) -> int:
             else:
                 await asyncio.Event().wait()
         finally:
+            # written after the loop; times relative to the world's start, which is given on
+            # its clock (monotonic at real time) so that another process can line events up
+            ending.append({**world.outcome(world.t_start).as_json(), "clock_start": world.t_start})
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
@@ -358,6 +371,9 @@ def _run_sim(args: argparse.Namespace) -> int:
     except OSError as e:
         print(f"flightapp sim: {e}", file=sys.stderr)
         return EXIT_FAILED
+    finally:
+        if args.outcome and ending:
+            Path(args.outcome).write_text(json.dumps(ending[0], indent=2) + "\n")
     return EXIT_OK
 
 

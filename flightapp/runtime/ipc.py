@@ -48,7 +48,31 @@ def default_socket_path(mission_name: str) -> Path:
 
 
 def running_flights() -> list[Path]:
-    return sorted(socket_dir().glob("*.sock"))
+    """The control sockets of flights running on this machine. A socket left behind by a flight
+    that was killed (SIGKILL cannot clean up) names a process that is gone: removed, not listed."""
+    live = []
+    for path in sorted(socket_dir().glob("*.sock")):
+        pid = _socket_pid(path)
+        if pid is not None and not _alive(pid):
+            path.unlink(missing_ok=True)
+            continue
+        live.append(path)
+    return live
+
+
+def _socket_pid(path: Path) -> int | None:
+    tail = path.stem.rsplit("-", 1)[-1]
+    return int(tail) if tail.isdigit() else None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, another user's
+        return True
+    return True
 
 
 class ControlServer:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.sitl.faults import FaultRow, write_table
+from tests.sitl.faults import CASES, FaultRow, write_table
 
 
 @pytest.fixture(autouse=True)
@@ -30,5 +30,12 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     """With FLIGHTAPP_FAULT_TABLE=path (tools/dev faults), write the measured rows into it."""
     target = os.environ.get("FLIGHTAPP_FAULT_TABLE")
     if not target or not _FAULT_ROWS:
+        return
+    measured = {r.case for r in _FAULT_ROWS}
+    missing = [c.id for c in CASES if c.id not in measured] + (
+        [] if "sigkill" in measured else ["sigkill"]
+    )
+    if missing:  # a partial run does not overwrite the table of a whole one
+        print(f"\nfault table not written: cases not run: {', '.join(missing)}")
         return
     write_table(Path(target), _FAULT_ROWS, passed=exitstatus == 0)

@@ -152,8 +152,9 @@ def test_app_killed_mid_flight_leaves_the_autopilots_failsafe_to_land(
         world.send_signal(signal.SIGINT)
         world.wait(timeout=30)
     out = json.loads(outcome_file.read_text())
-    touch = [d for d in out["touchdowns"] if d["body"] == "bar"]
-    impact = max((d["speed_mps"] for d in touch[1:]), default=0.0)  # [0]: set down at start
+    kill_rel = t_kill - out["clock_start"]  # on the world's time axis (both monotonic)
+    touch = [d for d in out["touchdowns"] if d["body"] == "bar" and d["t"] >= kill_rel]
+    impact = max((d["speed_mps"] for d in touch), default=0.0)
     modes = [v["mode"] for v in out["vehicles"]]
     rest = out["at_rest_since"]
     safe_s = None if rest is None else out["clock_start"] + rest - t_kill  # both monotonic
@@ -171,6 +172,7 @@ def test_app_killed_mid_flight_leaves_the_autopilots_failsafe_to_land(
     )
     assert out["safe"], out
     assert not any(v["armed"] for v in out["vehicles"]), out
+    assert touch, out  # the bar was carried, and came down after the kill
     assert impact < SAFE_IMPACT_MPS, out
     assert safe_s is not None, out
     assert safe_s < 30.0, out

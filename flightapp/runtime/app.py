@@ -219,6 +219,8 @@ class FlightRuntime:
         self._t_last_cycle: float | None = None
         self._warned: set[str] = set()
         self._frame_times: deque[float] = deque(maxlen=101)
+        # set after each frame handled: the vision task sends right after a cycle, never into one
+        self._cycle_done = asyncio.Event()
 
     # -- events and records ---------------------------------------------------------------
     @property
@@ -738,8 +740,7 @@ class FlightRuntime:
 
         period = 0.0 if self.opt.control_rate_hz is None else 1.0 / self.opt.control_rate_hz
         t_last = -math.inf
-        # set after each frame handled; shared with the vision task (whichever starts first makes it)
-        cycle_done: asyncio.Event = self.__dict__.setdefault("_cycle_done", asyncio.Event())
+        cycle_done = self._cycle_done
         slot = self.receiver.slot
         estimator, state, frame_times = self.estimator, self.state, self._frame_times
         failed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
@@ -863,7 +864,7 @@ class FlightRuntime:
         sends never stand between a frame and its setpoints."""
         period = 1.0 / self.opt.vision_rate_hz
         last_seq = 0
-        cycle_done: asyncio.Event = self.__dict__.setdefault("_cycle_done", asyncio.Event())
+        cycle_done = self._cycle_done
         while True:
             await self.clock.sleep(period)
             cycle_done.clear()

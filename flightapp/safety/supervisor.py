@@ -112,6 +112,11 @@ def _any_vehicle(o: Observations, pred: Callable[[VehicleObs], bool], what: str)
     return f"{', '.join(bad)}: {what}" if bad else None
 
 
+def _in_flight(pred: Callable[[VehicleObs, Limits], bool], what: str) -> Condition:
+    """A per-vehicle condition that only counts while the pair is airborne."""
+    return lambda o, lim: _any_vehicle(o, lambda v: pred(v, lim), what) if o.airborne else None
+
+
 def _outside(
     p: tuple[float, float, float],
     lo: tuple[float, float, float],
@@ -304,27 +309,16 @@ RULES: tuple[Rule, ...] = (
         "thrust_limit",
         Response.LAND,
         lambda lim: lim.thrust_limit_land_s,
-        lambda o, lim: (
-            _any_vehicle(
-                o, lambda v: v.thrust_limited, "at its thrust limit: cannot carry its share"
-            )
-            if o.airborne
-            else None
-        ),
+        _in_flight(lambda v, lim: v.thrust_limited, "at its thrust limit: cannot carry its share"),
         "a vehicle at its maximum thrust for thrust_limit_land_s (an overweight bar, a failing motor)",
     ),
     Rule(
         "battery_low",
         Response.LAND,
         lambda lim: 1.0,
-        lambda o, lim: (
-            _any_vehicle(
-                o,
-                lambda v: v.battery_pct is not None and v.battery_pct < lim.battery_land_pct,
-                "battery low",
-            )
-            if o.airborne
-            else None
+        _in_flight(
+            lambda v, lim: v.battery_pct is not None and v.battery_pct < lim.battery_land_pct,
+            "battery low",
         ),
         "battery below battery_land_pct",
     ),
@@ -414,11 +408,7 @@ RULES: tuple[Rule, ...] = (
         "saturated",
         Response.WARN,
         lambda lim: lim.saturation_warn_s,
-        lambda o, lim: (
-            _any_vehicle(o, lambda v: v.saturated, "saturated (eq. 14 / tilt / thrust)")
-            if o.airborne
-            else None
-        ),
+        _in_flight(lambda v, lim: v.saturated, "saturated (eq. 14 / tilt / thrust)"),
         "a vehicle's law or setpoint saturated for saturation_warn_s",
     ),
 )

@@ -218,7 +218,6 @@ class FaultRow:
 
     case: str
     fault: str
-    expected: str
     outcome: str
     detected_s: float | None  # after the injection
     safe_s: float | None  # injection -> everything at rest, disarmed on the ground
@@ -276,7 +275,6 @@ def measure(case: FaultCase, s: FlightSummary) -> FaultRow:
     return FaultRow(
         case=case.id,
         fault=case.fault,
-        expected=case.expected.value,
         outcome=outcome_of(s).value,
         detected_s=None if reaction is None else reaction.t - t_fault,
         safe_s=None if rest is None else max(0.0, rest - t_fault),

@@ -162,7 +162,6 @@ def test_app_killed_mid_flight_leaves_the_autopilots_failsafe_to_land(
         FaultRow(
             case="sigkill",
             fault="flightapp killed (SIGKILL) in flight",
-            expected=Outcome.FAILSAFE.value,
             outcome=Outcome.FAILSAFE.value if out["safe"] else "NOT SAFE",
             detected_s=None,
             safe_s=safe_s,

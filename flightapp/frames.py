@@ -14,6 +14,7 @@ Heading: psi_ned = pi/2 - psi_enu.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,7 +50,7 @@ def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def quat_to_rot(q: FloatArray) -> FloatArray:
+def quat_to_rot(q: FloatArray | Sequence[float]) -> FloatArray:
     """(w, x, y, z) unit quaternion -> rotation matrix."""
     w, x, y, z = (float(c) for c in q)
     return np.array(

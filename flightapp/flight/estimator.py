@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +48,10 @@ class AlphaBeta:
 
     The fading-memory (critically damped) g-h filter: alpha = 1 - theta^2, beta = (1 - theta)^2 with
     discount theta = exp(-2 pi bandwidth / rate). It is stable for every theta in (0, 1).
+
+    The state is kept as lists of floats (`xs`, `vs`): the filter runs for every body of every
+    frame, and numpy's per-call overhead on 3-vectors costs more than the arithmetic. `x` and `v`
+    are numpy copies for callers that want arrays.
     """
 
     def __init__(self, dim: int, bandwidth_hz: float, rate_hz: float) -> None:
@@ -55,32 +60,45 @@ class AlphaBeta:
         p = math.exp(-wn * dt)  # theta: both poles of the error dynamics sit here
         self.alpha = 1.0 - p * p
         self.beta = (1.0 - p) ** 2
-        self.x = np.zeros(dim)
-        self.v = np.zeros(dim)
+        self.xs = [0.0] * dim
+        self.vs = [0.0] * dim
         self.t: float | None = None
 
-    def reset(self, x: FloatArray, t: float) -> None:
-        self.x = np.array(x, dtype=float)
-        self.v = np.zeros_like(self.x)
+    @property
+    def x(self) -> FloatArray:
+        return np.array(self.xs)
+
+    @property
+    def v(self) -> FloatArray:
+        return np.array(self.vs)
+
+    def reset(self, x: Sequence[float] | FloatArray, t: float) -> None:
+        self.xs = [float(c) for c in x]
+        self.vs = [0.0] * len(self.xs)
         self.t = t
 
-    def update(self, x_meas: FloatArray, t: float) -> None:
+    def update(self, x_meas: Sequence[float] | FloatArray, t: float) -> None:
         if self.t is None:
             self.reset(x_meas, t)
             return
         dt = t - self.t
         if dt <= 0.0:
             return  # duplicate or out-of-order frame: keep the newer estimate
-        x_pred = self.x + self.v * dt
-        r = x_meas - x_pred
-        self.x = x_pred + self.alpha * r
-        self.v = self.v + (self.beta / dt) * r
+        a, b = self.alpha, self.beta / dt
+        xs, vs = self.xs, self.vs
+        for j, m in enumerate(x_meas):
+            v = vs[j]
+            pred = xs[j] + v * dt
+            r = float(m) - pred
+            xs[j] = pred + a * r
+            vs[j] = v + b * r
         self.t = t
 
     def predict(self, t: float) -> FloatArray:
         if self.t is None:
-            return self.x.copy()
-        return self.x + self.v * max(0.0, t - self.t)
+            return self.x
+        dt = max(0.0, t - self.t)
+        return np.array([x + v * dt for x, v in zip(self.xs, self.vs, strict=True)])
 
 
 @dataclass(frozen=True, slots=True)
@@ -284,7 +302,7 @@ class MocapEstimator:
             reason = self._check(k, t - seen, unseen, p3, q4)
         if reason is None:
             g.candidates.clear()
-            self._accept(k, t, np.array(p3), np.array(q4))
+            self._accept(k, t, p3, q4)
             return "ok"
         if g.candidates and self._inconsistent(g.candidates[-1], t, p3, q4):
             g.candidates.clear()  # not the same new pose as the last rejected one: start again
@@ -294,7 +312,7 @@ class MocapEstimator:
             self._pos[k].t = None  # re-initialize at the new pose
             if k == 0:
                 self._axis.t = None
-            self._accept(k, t, np.array(p3), np.array(q4))
+            self._accept(k, t, p3, q4)
             self.reacquired[k] += 1
             return "reacquired"
         return self._reject(k, t, reason)
@@ -311,7 +329,7 @@ class MocapEstimator:
         not seen at all (the gate's width)."""
         f = self._pos[k]
         dt = max(0.0, dt)
-        x, v = f.x.tolist(), f.v.tolist()
+        x, v = f.xs, f.vs
         r = math.hypot(p[0] - x[0] - v[0] * dt, p[1] - x[1] - v[1] * dt, p[2] - x[2] - v[2] * dt)
         if not r <= self.gate.position_gate(unseen):  # NaN (an overflowing filter state): out
             return GateReason.POSITION_JUMP
@@ -327,21 +345,25 @@ class MocapEstimator:
             dt
         ) or rotation_angle(prev.q, q) > self.gate.angle_gate(dt)
 
-    def _accept(self, k: int, t: float, p: FloatArray, q: FloatArray) -> None:
-        R = frames.quat_to_rot(q)
+    def _accept(self, k: int, t: float, p: Vec3, q: Quat) -> None:
         self._pos[k].update(p, t)
-        self._rot[k] = R
-        self._gates[k].q = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-        self._gates[k].streak_start = None
+        self._rot[k] = frames.quat_to_rot(q)
+        g = self._gates[k]
+        g.q = q
+        g.streak_start = None
         seen = self._last_seen[k]
         self._last_seen[k] = t if seen is None else max(seen, t)
         if k == 0:
-            n = R[:, 0]
-            prev = self._axis.t
-            self._axis.update(n, t)
+            w, x, y, z = q  # the bar axis n: the first column of R(q)
+            n = (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y))
+            axis = self._axis
+            prev = axis.t
+            axis.update(n, t)
             if prev is not None:
                 # keep the filtered axis on the sphere
-                self._axis.x = self._axis.x / math.sqrt(float(self._axis.x @ self._axis.x))
+                a = axis.xs
+                nn = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+                axis.xs = [a[0] / nn, a[1] / nn, a[2] / nn]
 
     def estimate(self, t: float) -> StateEstimate:
         bodies = []
@@ -357,17 +379,20 @@ class MocapEstimator:
             if age > self.stale_after:
                 valid = False
             f = self._pos[k]
-            bodies.append(BodyEstimate(f.x.copy(), f.v.copy(), rot, age, True))
-        n = self._axis.x.copy()
-        nn = math.sqrt(float(n @ n))
-        n = n / nn if nn > 0 else np.array([1.0, 0.0, 0.0])
-        ndot = self._axis.v - (self._axis.v @ n) * n
-        omega = M.cross(n, ndot)
+            bodies.append(BodyEstimate(np.array(f.xs), np.array(f.vs), rot, age, True))
+        ax, ay, az = self._axis.xs
+        nn = math.sqrt(ax * ax + ay * ay + az * az)
+        n = (ax / nn, ay / nn, az / nn) if nn > 0 else (1.0, 0.0, 0.0)
+        # omega = n x dn/dt, dn/dt being the filter's axis rate with its component along n removed
+        vx, vy, vz = self._axis.vs
+        d = vx * n[0] + vy * n[1] + vz * n[2]
+        px, py, pz = vx - d * n[0], vy - d * n[1], vz - d * n[2]
+        omega = (n[1] * pz - n[2] * py, n[2] * px - n[0] * pz, n[0] * py - n[1] * px)
         return StateEstimate(
             t=t,
             bar=bodies[0],
             vehicles=(bodies[1], bodies[2]),
-            n=n,
-            omega=omega,
+            n=np.array(n),
+            omega=np.array(omega),
             valid=valid,
         )

@@ -198,6 +198,15 @@ def _add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         metavar="S",
         help="abort (autopilots land) after S seconds of flight time",
     )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        metavar="N",
+        help="run the flight under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE or an rtprio "
+        "limit): the control loop's tail latency then does not depend on other processes "
+        "(docs/runtime.md)",
+    )
     p.set_defaults(run=_run_fly)
 
 
@@ -212,6 +221,14 @@ def _run_fly(args: argparse.Namespace) -> int:
     if args.speed is not None and not args.speed > 0:
         print(f"flightapp: --speed must be > 0, got {args.speed}", file=sys.stderr)
         return EXIT_INVALID
+    if args.rt_priority is not None:
+        from flightapp.runtime.realtime import RealtimeError, check_priority
+
+        try:
+            check_priority(args.rt_priority)
+        except RealtimeError as e:
+            print(f"flightapp: {e}", file=sys.stderr)
+            return EXIT_INVALID
     mission = _load_mission(args)
     if mission is None:
         return EXIT_INVALID
@@ -261,6 +278,7 @@ def _run_fly(args: argparse.Namespace) -> int:
             control_socket=sock,
             confirm_via_inbox=dashboard is not None,
         ),
+        rt_priority=args.rt_priority,
     )
     try:
         summary = run_flight(mission, opts)

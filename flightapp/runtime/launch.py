@@ -45,6 +45,7 @@ class LaunchOptions:
     install_signal_handlers: bool = True
     backends: tuple[str, str] | None = None  # override each vehicle's link backend
     control_socket: bool = True  # serve the local control socket (flightapp abort / monitor)
+    rt_priority: int | None = None  # SCHED_FIFO priority for the flight (runtime/realtime.py)
 
 
 def free_udp_port() -> int:
@@ -264,8 +265,44 @@ def run_flight(
     simc = mission.config.sim
     speed = opts.speed if opts.speed is not None else (simc.speed if simc is not None else 1.0)
     if opts.sim and speed != 1.0:
+        if opts.rt_priority is not None:
+            raise LaunchError(
+                f"--rt-priority is for flights at real time; the SITL at speed {speed:g} runs on "
+                "virtual time (a real-time task that never sleeps would hold a core)"
+            )
         from flightapp.sim.lockstep import LockstepEventLoop
 
         with asyncio.Runner(loop_factory=lambda: LockstepEventLoop(speed)) as runner:
             return runner.run(fly(mission, opts, inbox))
-    return asyncio.run(fly(mission, opts, inbox))
+    if opts.rt_priority is None:
+        return asyncio.run(fly(mission, opts, inbox))
+    return _run_realtime(mission, opts, inbox, opts.rt_priority)
+
+
+def _run_realtime(
+    mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None, priority: int
+) -> FlightSummary:
+    """The flight under SCHED_FIFO `priority`, entered before the flight starts any thread (they
+    inherit it) and left afterwards, so that a library caller gets its thread back as it was."""
+    from flightapp.runtime.realtime import RealtimeError, enter_realtime, rt_throttling
+
+    before = (os.sched_getscheduler(0), os.sched_getparam(0))
+    try:
+        enter_realtime(priority)
+    except RealtimeError as exc:
+        raise LaunchError(str(exc)) from None
+    thr = rt_throttling()
+    if thr is not None and thr.runtime_us < 0:
+        log.warning(
+            "real-time throttling is off (sched_rt_runtime_us = -1): a runaway SCHED_FIFO task "
+            "could hold a core"
+        )
+    log.info(
+        "real time: SCHED_FIFO priority %d%s",
+        priority,
+        "" if thr is None else f" (throttled to {thr.runtime_us} us per {thr.period_us} us)",
+    )
+    try:
+        return asyncio.run(fly(mission, opts, inbox))
+    finally:
+        os.sched_setscheduler(0, before[0], before[1])

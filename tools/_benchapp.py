@@ -744,6 +744,9 @@ def main(argv: list[str] | None = None) -> int:
         help="diagnostic: sys.setswitchinterval (GIL hand-over to the loop thread)",
     )
     ap.add_argument("--gc-off", action="store_true", help="diagnostic: gc.disable() after start-up")
+    ap.add_argument(
+        "--rt-priority", type=int, default=None, help="fly under SCHED_FIFO (flightapp fly's option)"
+    )
     args = ap.parse_args(argv)
     if args.switch_interval is not None:
         sys.setswitchinterval(args.switch_interval)
@@ -765,6 +768,7 @@ def main(argv: list[str] | None = None) -> int:
             assume_yes=True, max_duration_s=args.seconds, land_timeout_s=1.0, connect_timeout_s=20.0
         ),
         backends=tuple(args.backends) if args.backends else None,
+        rt_priority=args.rt_priority,
     )
     summary = run_flight(mission, opts)
     rt = _RT[0]

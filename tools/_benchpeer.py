@@ -321,10 +321,16 @@ class Probe:
                 data = self._frame(k)
                 self.frame_t.append(time.time())
                 self.tx.sendto(data, self.mocap_dst)
+                if -rem > 0.5 * period:
+                    late += 1  # this frame left more than half a period late
                 t_next += period
-                if t_next < now - period:  # fell behind a whole period: do not burst
-                    late += 1
+                if t_next < now - period:  # fell behind a whole period: start again from now
                     t_next = now + period
+                # A mocap system's frames are paced by its cameras. When this process ran late
+                # (descheduled), the next frame must not leave right behind this one, or the two
+                # meet in the app's socket and the app is charged a skip the source made: at
+                # least half a period between frames (the schedule catches up at <= 2x the rate).
+                t_next = max(t_next, now + 0.5 * period)
                 continue
             if rem > 0.0012:
                 self._drain(rem - 0.001)  # epoll rounds its timeout up to whole ms
@@ -340,7 +346,7 @@ class Probe:
             "setpoints": [list(self.sp_t[0]), list(self.sp_t[1])],
             "other_from_app": self.other_from_app,
             "forwarded_to_app": self.forwarded,
-            "send_schedule_resets": late,
+            "late_sends": late,
         }
 
 

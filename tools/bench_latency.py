@@ -73,7 +73,9 @@ class RunStats:
     lag_hist: dict[int, int] = field(default_factory=dict)
     app_latency_p50_us: float | None = None  # the app's own figure: receive callback -> sent
     notes: list[str] = field(default_factory=list)
-    burst_skips: int = 0  # skips where the source sent the next frame < half a period later
+    burst_skips: int = 0  # skips where the source sent the next frame < 0.6 period later
+    # each vehicle's own setpoint (frame sent -> that vehicle's SET_ATTITUDE_TARGET arrived), p50
+    vehicle_p50_us: tuple[float, float] | None = None
 
 
 def _pct(a: np.ndarray, q: float) -> float:
@@ -280,11 +282,13 @@ def analyse_app(
     f_lo, f_hi = int(frames[win].min()), int(frames[win].max())
     skipped_frames = [k for k in range(f_lo, f_hi + 1) if k not in used]
     skipped = len(skipped_frames)
-    # a skip the source caused: it sent the next frame less than half a period after this one
+    # a skip where the source itself ran late: the probe sends frames at least half a period
+    # apart and catches up from there, so a next frame < 0.6 period later means the probe was
+    # late by about half a period or more (the host did not run it either)
     # (the probe itself was late and caught up), so two frames met in the app's socket anyway
     period = float(np.median(np.diff(frame_t))) if frame_t.size > 1 else 0.0
     burst = sum(
-        1 for k in skipped_frames if k < frame_t.size and frame_t[k] - frame_t[k - 1] < 0.5 * period
+        1 for k in skipped_frames if k < frame_t.size and frame_t[k] - frame_t[k - 1] < 0.6 * period
     )
     # newest-wins: frames already delivered when the previous cycle's setpoints went out
     stale = 0
@@ -314,6 +318,10 @@ def analyse_app(
         _pct(app_lat[win] * 1e6, 50),
         notes,
         burst,
+        (
+            _pct((sp[0][:n][win] - sent[win]) * 1e6, 50),
+            _pct((sp[1][:n][win] - sent[win]) * 1e6, 50),
+        ),
     )
 
 
@@ -410,7 +418,51 @@ def _median_stats(runs: list[RunStats]) -> RunStats:
         statistics.median(app) if app else None,
         [n for r in runs for n in r.notes],
         sum(r.burst_skips for r in runs),
+        _median_pair([r.vehicle_p50_us for r in runs]),
     )
+
+
+def _median_pair(pairs: list[tuple[float, float] | None]) -> tuple[float, float] | None:
+    got = [p for p in pairs if p is not None]
+    if not got:
+        return None
+    return statistics.median(p[0] for p in got), statistics.median(p[1] for p in got)
+
+
+TARGET_P99_US = 1000.0  # the flight-application issue's targets, at 250 Hz mocap
+TARGET_RATE = 250.0
+TARGET_RATIO = 3.0  # aim: p50 within 3x the echo floor
+
+
+def verdicts(
+    results: dict[tuple[str, float], RunStats],
+    floors: dict[float, RunStats],
+    overload: RunStats | None,
+) -> list[str]:
+    """The issue's latency targets against this run's figures, one line each."""
+    out = []
+    for (backend, rate), s in results.items():
+        if rate != TARGET_RATE:
+            continue
+        ok = "met" if s.p99_us <= TARGET_P99_US else "NOT met"
+        out.append(f"p99 <= 1 ms at 250 Hz, {backend}: {ok} ({s.p99_us:.0f} us)")
+        ok = "met" if s.skipped == 0 else "NOT met"
+        out.append(
+            f"no frame skipped at 250 Hz, {backend}: {ok} ({s.skipped} of {s.frames}, "
+            f"{s.burst_skips} of them with the source itself late)"
+        )
+        fl = floors.get(rate)
+        if fl is not None:
+            r = s.p50_us / fl.p50_us
+            ok = "met" if r <= TARGET_RATIO else "NOT met"
+            out.append(f"p50 within 3x the echo floor at 250 Hz, {backend}: {ok} ({r:.1f}x)")
+    if overload is not None:
+        ok = "met" if overload.stale_takes == 0 else "NOT met"
+        out.append(
+            f"newest frame always used when overloaded: {ok} ({overload.stale_takes} stale takes "
+            f"in {overload.cycles} cycles)"
+        )
+    return out
 
 
 def _row(s: RunStats, floor: RunStats | None) -> str:
@@ -418,15 +470,18 @@ def _row(s: RunStats, floor: RunStats | None) -> str:
         "" if floor is None else f"{s.p50_us / floor.p50_us:5.1f}x {s.p99_us / floor.p99_us:5.1f}x"
     )
     app = "" if s.app_latency_p50_us is None else f"{s.app_latency_p50_us:7.0f}"
+    veh = "" if s.vehicle_p50_us is None else "{:.0f}/{:.0f}".format(*s.vehicle_p50_us)
     return (
         f"{s.label:<20} {s.cycles:>7} {s.p50_us:>8.0f} {s.p99_us:>8.0f} {s.max_us:>8.0f} "
-        f"{s.skipped:>6}/{s.frames:<7} {s.burst_skips:>6} {s.stale_takes:>5} {app:>8}  {ratio}"
+        f"{s.skipped:>6}/{s.frames:<7} {s.burst_skips:>6} {s.stale_takes:>5} {app:>8} "
+        f"{veh:>9}  {ratio}"
     )
 
 
 HEADER = (
     f"{'config':<20} {'cycles':>7} {'p50 us':>8} {'p99 us':>8} {'max us':>8} "
-    f"{'skipped/frames':>14} {'burst':>6} {'stale':>5} {'app p50':>8}  vs echo p50 p99"
+    f"{'skipped/frames':>14} {'late':>6} {'stale':>5} {'app p50':>8} {'v1/v2 p50':>9}  "
+    "vs echo p50 p99"
 )
 
 
@@ -447,6 +502,14 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         metavar="PRIO",
         help="run the app, the peer and the echo under SCHED_FIFO PRIO (chrt -f)",
+    )
+    ap.add_argument(
+        "--app-rt",
+        type=int,
+        default=None,
+        metavar="PRIO",
+        help="fly the app with `--rt-priority PRIO` (SCHED_FIFO for the app only; the probe, the "
+        "autopilots and the echo stay at the normal policy)",
     )
     ap.add_argument(
         "--app-arg",
@@ -470,13 +533,19 @@ def main(argv: list[str] | None = None) -> int:
     work = Path(tempfile.mkdtemp(prefix="bench_latency-"))
     if args.chrt is not None:
         PREFIX[:] = ["chrt", "-f", str(args.chrt)]
+    app_args = tuple(args.app_arg)
+    if args.app_rt is not None:
+        app_args += ("--rt-priority", str(args.app_rt))
     print(
         f"# {time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, load "
         f"{os.getloadavg()[0]:.2f}; work dir {work}"
         + (f"; SCHED_FIFO {args.chrt}" if args.chrt is not None else "")
+        + (f"; app at SCHED_FIFO {args.app_rt}" if args.app_rt is not None else "")
     )
     print(HEADER)
     floors: dict[float, RunStats] = {}
+    results: dict[tuple[str, float], RunStats] = {}
+    over: RunStats | None = None
     if not args.no_echo:
         for rate in args.rates:
             runs = [
@@ -496,16 +565,24 @@ def main(argv: list[str] | None = None) -> int:
                     args.seconds,
                     args.warmup,
                     work,
-                    app_args=tuple(args.app_arg),
+                    app_args=app_args,
                 )
                 if st.notes or "exceeded" not in str(info["abort_reason"]):
                     print(f"  note: {st.notes} abort: {info['abort_reason']}")
                 runs.append(st)
-            print(_row(_median_stats(runs), floors.get(rate)), flush=True)
+            results[(backend, rate)] = _median_stats(runs)
+            print(_row(results[(backend, rate)], floors.get(rate)), flush=True)
     if args.overload:
         st, info = run_app_retry(
-            args.mission, "pymavlink", args.overload, args.seconds, args.warmup, work
+            args.mission,
+            "pymavlink",
+            args.overload,
+            args.seconds,
+            args.warmup,
+            work,
+            app_args=app_args,
         )
+        over = st
         print(_row(st, None))
         print(
             f"  overload {args.overload:g} Hz: receiver {info['receiver']}; frames newer than "
@@ -524,6 +601,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         print("\n# cProfile of the in-flight estimator + _cycle calls (pymavlink, 250 Hz)")
         print(info["cprofile_tottime"])
+    lines = verdicts(results, floors, over)
+    if lines:
+        print("\n# against the targets (this run, this machine)")
+        for ln in lines:
+            print("  " + ln)
     if not args.keep:
         import shutil
 

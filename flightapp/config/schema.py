@@ -1028,6 +1028,16 @@ class MissionConfig(SystemConfig):
                 bad.append(
                     (("faults", k, "target"), f"no vehicle {f.target!r} (ids: {', '.join(ids)})")
                 )
+        # keyed by vehicle id: a misspelt id would otherwise be ignored without a word
+        for field_name, keyed in (
+            ("autopilot_params", sim.autopilot_params),
+            ("battery_pct", sim.battery_pct),
+        ):
+            for key in keyed:
+                if key not in ids:
+                    bad.append(
+                        ((field_name, key), f"no vehicle with id {key!r} (ids: {', '.join(ids)})")
+                    )
         _raise(bad)
         return sim
 

@@ -142,3 +142,23 @@ def test_optional_sections_are_strict(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as exc:
         load_mission(write(tmp_path, doc))
     assert "no vehicle with id 'ghost'" in {i.path: i.reason for i in exc.value.issues}["mocap.vehicle_bodies.ghost"]
+
+
+def test_sim_tables_keyed_by_vehicle_id_name_a_misspelt_id(tmp_path: Path) -> None:
+    doc = inline_mission_doc()
+    ids = [v["id"] for v in doc["vehicles"]]
+    doc["sim"] = {
+        "battery_pct": {ids[0]: 35, "tarrot": 20},
+        "autopilot_params": {"astek": {"GUID_OPTIONS": 8}, ids[1]: {"GUID_OPTIONS": 8}},
+    }
+    with pytest.raises(ConfigError) as exc:
+        load_mission(write(tmp_path, doc))
+    by_path = {i.path: i.reason for i in exc.value.issues}
+    known = ", ".join(ids)
+    assert by_path["sim.battery_pct.tarrot"] == f"no vehicle with id 'tarrot' (ids: {known})"
+    assert by_path["sim.autopilot_params.astek"] == f"no vehicle with id 'astek' (ids: {known})"
+    assert len(by_path) == 2  # the correct ids pass
+    del doc["sim"]["battery_pct"]["tarrot"], doc["sim"]["autopilot_params"]["astek"]
+    sim = load_mission(write(tmp_path, doc)).config.sim
+    assert sim is not None
+    assert sim.battery_pct == {ids[0]: 35}

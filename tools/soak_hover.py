@@ -62,11 +62,26 @@ async def _sampler(out: list[Sample], every_s: float, wall0: float, snaps: dict[
         await asyncio.sleep(every_s)
 
 
+def battery_mah(minutes: float) -> float:
+    """A battery that lasts the soak's hover plus take-off and landing at up to 120 A."""
+    return max(5000.0, 2000.0 * (minutes + 5.0))
+
+
 async def _soak(args: argparse.Namespace, samples: list[Sample],
                 snaps: dict[str, tracemalloc.Snapshot]) -> FlightSummary:
     seconds = args.minutes * 60.0
+    base = load_mission(ROOT / "missions" / "hover.yaml")
+    ids = [v.id for v in base.config.vehicles]
+    # The mock batteries drain with the current drawn: a 5000 mAh pack lands the hover (the
+    # supervisor's battery-low LAND) after about 6 minutes. The soak measures memory, not
+    # endurance: each vehicle gets a pack that outlasts the hover (~2 Ah per simulated minute).
+    mah = battery_mah(args.minutes)
     mission = load_mission(
-        ROOT / "missions" / "hover.yaml", [f"plan.steps[0].goto.duration={seconds:g}"]
+        ROOT / "missions" / "hover.yaml",
+        [
+            f"plan.steps[0].goto.duration={seconds:g}",
+            "sim.battery_capacity_mah={" + ", ".join(f"{i}: {mah:g}" for i in ids) + "}",
+        ],
     )
     opts = LaunchOptions(
         sim=True,
@@ -107,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     samples: list[Sample] = []
     snaps: dict[str, tracemalloc.Snapshot] = {}
     print(f"# {time.strftime('%Y-%m-%d %H:%M')}: hover {args.minutes:g} min simulated, speed "
-          f"{args.speed:g}, pymavlink x2, log dir {args.log_dir}", flush=True)
+          f"{args.speed:g}, pymavlink x2, batteries {battery_mah(args.minutes):g} mAh, "
+          f"log dir {args.log_dir}", flush=True)
     with asyncio.Runner(loop_factory=lambda: LockstepEventLoop(args.speed)) as runner:
         summary = runner.run(_soak(args, samples, snaps))
     print(f"flight: completed={summary.completed} aborted={summary.aborted} "
@@ -117,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     step = max(1, len(samples) // 20)
     for s in samples[::step] + ([samples[-1]] if (len(samples) - 1) % step else []):
         print(f"{s.sim_s:8.0f} {s.wall_s:8.1f} {s.rss_mb:8.1f} {s.py_objects:11d}")
+    if not summary.completed:  # a truncated hover says nothing about a long one
+        print(f"VERDICT: INCOMPLETE: the hover did not run its {args.minutes:g} minutes")
+        return 1
     hover = [s for s in samples if s.sim_s > 60.0]  # after take-off and the climb
     if len(hover) < 4:
         print("too few samples for a verdict")

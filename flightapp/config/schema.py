@@ -849,6 +849,10 @@ class SimConfig(Strict):
         default_factory=dict,
         description="vehicle id -> its mock autopilot's battery charge at start [%] (default full)",
     )
+    battery_capacity_mah: dict[str, Positive] = Field(
+        default_factory=dict,
+        description="vehicle id -> its mock autopilot's battery capacity [mAh] (default 5000)",
+    )
 
 
 # ----------------------------------------------------------------------------------- documents
@@ -1032,6 +1036,7 @@ class MissionConfig(SystemConfig):
         for field_name, keyed in (
             ("autopilot_params", sim.autopilot_params),
             ("battery_pct", sim.battery_pct),
+            ("battery_capacity_mah", sim.battery_capacity_mah),
         ):
             for key in keyed:
                 if key not in ids:

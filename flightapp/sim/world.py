@@ -47,6 +47,7 @@ from flightapp.sim.truth import SimOutcome, Touchdown, TruthRecorder, VehicleEnd
 log = logging.getLogger(__name__)
 
 PHYSICS_DT = 1e-3  # [s]
+DEFAULT_BATTERY_MAH = BatteryConfig().capacity_mah  # a 4S 5000 mAh pack
 MAX_STEPS_PER_WAKE = 200  # if the host stalls, the world slows down rather than spiralling
 
 
@@ -175,6 +176,13 @@ class SimWorld:
                 params_override["COM_OBL_RC_ACT"] = (
                     4.0  # offboard loss: Land (Position needs our vision)
                 )
+            capacity_mah = (
+                simc.battery_capacity_mah.get(v.id, DEFAULT_BATTERY_MAH)
+                if simc
+                else DEFAULT_BATTERY_MAH
+            )
+            # the capacity the autopilot reports is the one it simulates
+            params_override["BAT1_CAPACITY" if flavour == "px4" else "BATT_CAPACITY"] = capacity_mah
             if simc is not None:
                 params_override.update(simc.autopilot_params.get(v.id, {}))
             apc = AutopilotConfig(
@@ -190,7 +198,8 @@ class SimWorld:
                 signing_key=signing_keys[i],  # the vehicle's key: it then rejects unsigned commands
                 # the battery's charge at start (sim.battery_pct; default full)
                 battery=BatteryConfig(
-                    initial_remaining=(simc.battery_pct.get(v.id, 100) if simc else 100) / 100.0
+                    capacity_mah=capacity_mah,
+                    initial_remaining=(simc.battery_pct.get(v.id, 100) if simc else 100) / 100.0,
                 ),
             )
             self.autopilots.append(MockAutopilot(apc, self.world.vehicle_port(i), clock))

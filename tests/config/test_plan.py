@@ -150,6 +150,7 @@ def test_sim_tables_keyed_by_vehicle_id_name_a_misspelt_id(tmp_path: Path) -> No
     doc["sim"] = {
         "battery_pct": {ids[0]: 35, "tarrot": 20},
         "autopilot_params": {"astek": {"GUID_OPTIONS": 8}, ids[1]: {"GUID_OPTIONS": 8}},
+        "battery_capacity_mah": {ids[1]: 8000, "ghost": 9000},
     }
     with pytest.raises(ConfigError) as exc:
         load_mission(write(tmp_path, doc))
@@ -157,8 +158,10 @@ def test_sim_tables_keyed_by_vehicle_id_name_a_misspelt_id(tmp_path: Path) -> No
     known = ", ".join(ids)
     assert by_path["sim.battery_pct.tarrot"] == f"no vehicle with id 'tarrot' (ids: {known})"
     assert by_path["sim.autopilot_params.astek"] == f"no vehicle with id 'astek' (ids: {known})"
-    assert len(by_path) == 2  # the correct ids pass
+    assert by_path["sim.battery_capacity_mah.ghost"] == f"no vehicle with id 'ghost' (ids: {known})"
+    assert len(by_path) == 3  # the correct ids pass
     del doc["sim"]["battery_pct"]["tarrot"], doc["sim"]["autopilot_params"]["astek"]
+    del doc["sim"]["battery_capacity_mah"]["ghost"]
     sim = load_mission(write(tmp_path, doc)).config.sim
     assert sim is not None
     assert sim.battery_pct == {ids[0]: 35}

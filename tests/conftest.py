@@ -57,3 +57,12 @@ def pytest_asyncio_loop_factories(
     from flightapp.sim.lockstep import LockstepEventLoop
 
     return {"lockstep": LockstepEventLoop}
+
+
+def fifo_permitted() -> bool:
+    """Whether this machine lets a process enter SCHED_FIFO (tried in a child, not in pytest)."""
+    import subprocess
+    import sys
+
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=30).returncode == 0

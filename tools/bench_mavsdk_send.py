@@ -30,14 +30,10 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from flightapp.runtime.launch import free_udp_port
+
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux asm-generic value
 SET_ATTITUDE_TARGET = 82
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class FakeAutopilot(threading.Thread):
@@ -80,7 +76,7 @@ async def one_run(count: int, rate: float, busy_us: float) -> tuple[np.ndarray, 
     from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
     from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-    port = _free_port()
+    port = free_udp_port()
     ap = FakeAutopilot(port)
     ap.start()
     fields = {

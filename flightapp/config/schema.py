@@ -59,6 +59,8 @@ def _raise(issues: list[tuple[Loc, str]]) -> None:
 Real = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
 NonNegative = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
+Percent = Annotated[int, Field(strict=True, ge=0, le=100)]  # [%], a whole number
+Fraction = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=1)]  # (0, 1]
 Text = Annotated[str, Field(strict=True)]
 NonEmptyText = Annotated[str, Field(strict=True, min_length=1)]
 Identifier = Annotated[str, Field(strict=True, pattern=r"^[A-Za-z][A-Za-z0-9_-]*$", max_length=32)]
@@ -687,28 +689,22 @@ class SafetyConfig(Strict):
     link_lost_s: Positive = Field(
         1.5, description="no HEARTBEAT for this long: the autopilots land [s]"
     )
-    battery_land_pct: Annotated[int, Field(strict=True, ge=0, le=100)] = Field(
-        15, description="battery below this: land [%]"
-    )
+    battery_land_pct: Percent = Field(15, description="battery below this: land [%]")
     max_setpoint_loss_s: Positive = Field(
         1.0,
         description="largest accepted PX4 COM_OF_LOSS_T / ArduPilot GUID_TIMEOUT: how long an autopilot "
         "follows a stale setpoint when flightapp stops [s]",
     )
     # preflight (flightapp/safety/preflight.py): judged with the bar on the ground, cables slack
-    battery_arm_pct: Annotated[int, Field(strict=True, ge=0, le=100)] = Field(
+    battery_arm_pct: Percent = Field(
         40, description="battery below this: arming refused [%]; must exceed battery_land_pct"
     )
-    max_hover_thrust_fraction: Annotated[
-        float, Field(strict=True, allow_inf_nan=False, gt=0, le=1)
-    ] = Field(
+    max_hover_thrust_fraction: Fraction = Field(
         0.85,
         description="a vehicle's hover share (its weight + its static tension) above this fraction "
         "of its max thrust: arming refused",
     )
-    min_mocap_rate_fraction: Annotated[
-        float, Field(strict=True, allow_inf_nan=False, gt=0, le=1)
-    ] = Field(
+    min_mocap_rate_fraction: Fraction = Field(
         0.9,
         description="each body tracked at less than this fraction of mocap.rate_hz (measured over "
         "1 s): arming refused",
@@ -845,7 +841,7 @@ class SimConfig(Strict):
         (1.0, 1.0),
         description="the simulated vehicles' true max thrust / the configured one (per vehicle)",
     )
-    battery_pct: dict[str, Annotated[int, Field(strict=True, ge=0, le=100)]] = Field(
+    battery_pct: dict[str, Percent] = Field(
         default_factory=dict,
         description="vehicle id -> its mock autopilot's battery charge at start [%] (default full)",
     )

@@ -283,26 +283,24 @@ def _run_realtime(
     mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None, priority: int
 ) -> FlightSummary:
     """The flight under SCHED_FIFO `priority`, entered before the flight starts any thread (they
-    inherit it) and left afterwards, so that a library caller gets its thread back as it was."""
-    from flightapp.runtime.realtime import RealtimeError, enter_realtime, rt_throttling
+    inherit it) and left afterwards."""
+    from flightapp.runtime.realtime import RealtimeError, rt_throttling, sched_fifo
 
-    before = (os.sched_getscheduler(0), os.sched_getparam(0))
     try:
-        enter_realtime(priority)
+        with sched_fifo(priority):  # RealtimeError comes only from entering it
+            thr = rt_throttling()
+            if thr is not None and thr.runtime_us < 0:
+                log.warning(
+                    "real-time throttling is off (sched_rt_runtime_us = -1): a runaway SCHED_FIFO "
+                    "task could hold a core"
+                )
+            log.info(
+                "real time: SCHED_FIFO priority %d%s",
+                priority,
+                ""
+                if thr is None
+                else f" (throttled to {thr.runtime_us} us per {thr.period_us} us)",
+            )
+            return asyncio.run(fly(mission, opts, inbox))
     except RealtimeError as exc:
         raise LaunchError(str(exc)) from None
-    thr = rt_throttling()
-    if thr is not None and thr.runtime_us < 0:
-        log.warning(
-            "real-time throttling is off (sched_rt_runtime_us = -1): a runaway SCHED_FIFO task "
-            "could hold a core"
-        )
-    log.info(
-        "real time: SCHED_FIFO priority %d%s",
-        priority,
-        "" if thr is None else f" (throttled to {thr.runtime_us} us per {thr.period_us} us)",
-    )
-    try:
-        return asyncio.run(fly(mission, opts, inbox))
-    finally:
-        os.sched_setscheduler(0, before[0], before[1])

@@ -19,6 +19,8 @@ the machine for good; `rt_throttling` reads it so the launcher can log it (and w
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,6 +75,18 @@ def enter_realtime(priority: int) -> None:
         ) from None
     except OSError as exc:
         raise RealtimeError(f"--rt-priority {priority}: sched_setscheduler failed: {exc}") from None
+
+
+@contextmanager
+def sched_fifo(priority: int) -> Iterator[None]:
+    """SCHED_FIFO `priority` inside the block (`enter_realtime`), the calling thread's own policy
+    put back after it, so that a library caller gets its thread back as it was."""
+    before = (os.sched_getscheduler(0), os.sched_getparam(0))
+    enter_realtime(priority)
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, before[0], before[1])
 
 
 def current_policy() -> tuple[str, int]:

@@ -14,18 +14,10 @@ import pytest
 from flightapp.config import load_mission
 from flightapp.runtime import launch, realtime
 from flightapp.runtime.events import FlightSummary
+from tests.conftest import fifo_permitted
 
 ROOT = Path(__file__).resolve().parents[2]
 HOVER = ROOT / "missions" / "hover.yaml"
-
-
-def _fifo_permitted() -> bool:
-    """Whether this machine lets a process enter SCHED_FIFO (tried in a child, not in pytest)."""
-    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
-    return (
-        subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=30).returncode
-        == 0
-    )
 
 
 @pytest.mark.parametrize("prio", [0, 100, -3])
@@ -84,7 +76,7 @@ def test_the_flight_and_the_threads_it_starts_run_fifo_and_the_caller_gets_its_p
     before = realtime.current_policy()
     opts = launch.LaunchOptions(sim=False, rt_priority=3, control_socket=False)
     mission = load_mission(HOVER)
-    if not _fifo_permitted():
+    if not fifo_permitted():
         with pytest.raises(
             launch.LaunchError, match=r"not permitted: SCHED_FIFO needs CAP_SYS_NICE"
         ):

@@ -9,17 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import fifo_permitted
+
 ROOT = Path(__file__).resolve().parents[2]
 
 pytestmark = pytest.mark.sitl
-
-
-def _fifo_permitted() -> bool:
-    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
-    return (
-        subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=30).returncode
-        == 0
-    )
 
 
 @pytest.mark.realtime
@@ -52,7 +46,7 @@ def test_hover_under_sched_fifo_completes(tmp_path: Path) -> None:
         timeout=170,
         check=False,
     )
-    if not _fifo_permitted():  # this machine does not allow it: refused, nothing flown
+    if not fifo_permitted():  # this machine does not allow it: refused, nothing flown
         assert r.returncode == 2, r.stderr[-2000:]
         assert "not permitted: SCHED_FIFO needs CAP_SYS_NICE" in r.stderr
         assert not summary.exists()

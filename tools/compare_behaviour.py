@@ -95,7 +95,9 @@ def compare(before: Flight, after: Flight, tol_m: float) -> tuple[bool, list[str
             lines.append(f"event counts differ: {len(seq_b)} before, {len(seq_a)} after")
     else:
         dt = max((abs(b[0] - a[0]) for b, a in zip(eb, ea, strict=True)), default=0.0)
-        lines.append(f"events: {len(eb)} identical in kind and text; max time shift {dt * 1e3:.1f} ms")
+        lines.append(
+            f"events: {len(eb)} identical in kind and text; max time shift {dt * 1e3:.1f} ms"
+        )
     if before.exit_code != after.exit_code:
         same = False
         lines.append(f"exit code differs: {before.exit_code} before, {after.exit_code} after")
@@ -116,12 +118,18 @@ def compare(before: Flight, after: Flight, tol_m: float) -> tuple[bool, list[str
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--before", type=Path, required=True, help="the old source tree (a checkout)")
-    ap.add_argument("--after", type=Path, default=ROOT, help="the new source tree (default: this one)")
+    ap.add_argument(
+        "--after", type=Path, default=ROOT, help="the new source tree (default: this one)"
+    )
     ap.add_argument("--missions", nargs="+", default=list(DEFAULT_MISSIONS))
     ap.add_argument("--speed", type=float, default=1000.0, help="lockstep speed factor")
-    ap.add_argument("--tol", type=float, default=1e-4, help="tolerance on errors [m] (x1000 for deg)")
+    ap.add_argument(
+        "--tol", type=float, default=1e-4, help="tolerance on errors [m] (x1000 for deg)"
+    )
     ap.add_argument("--set", action="append", default=[], dest="sets", help="extra --set for both")
     ap.add_argument("--json", type=Path, help="write both summaries and the verdicts here")
     args = ap.parse_args(argv)

@@ -16,7 +16,7 @@ from flightapp.core.params import BarReference, Saturations
 EQ14 = Saturations(p_x=0.3, d_x=0.5, p_y=0.3, d_y=0.5, omega_y=0.8, p_z=0.2, d_z=0.4, i_z=0.5)
 
 
-def _array_path(z: np.ndarray, ref: BarReference, cfg: object) -> tuple[np.ndarray, tuple]:
+def _array_path(z: np.ndarray, ref: BarReference, cfg: object) -> tuple[np.ndarray, tuple[object, ...]]:
     zl = C.to_reference_frame(z, ref)
     R = C.rot_z(ref.yaw)
     ff = C.feedforward(cfg.params, cfg.m_hat)  # type: ignore[attr-defined]

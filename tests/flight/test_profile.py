@@ -31,7 +31,7 @@ def _profile(params: SystemParams) -> MotionProfile:
 
 
 def _run(p: MotionProfile, est, t0: float, t1: float, dt: float = 0.01) -> list[Phase]:  # type: ignore[no-untyped-def]
-    seen = []
+    seen: list[Phase] = []
     t = t0
     while t < t1:
         p.command(t, est)

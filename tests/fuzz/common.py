@@ -170,10 +170,10 @@ def apply(data: bytes, layout: Layout, m: Mutation) -> bytes:
             kind = floats[a % len(floats)]
             offs = layout.fields[kind]
             off = offs[(a // len(floats)) % len(offs)]
-            val = SPECIAL_FLOATS[b % len(SPECIAL_FLOATS)]
-            if kind == "f32" and math.isfinite(val) and abs(val) > 3.4e38:
-                val = math.copysign(math.inf, val)
-            _pack_into(buf, FLOAT_FMT[kind], off, val)
+            fval = SPECIAL_FLOATS[b % len(SPECIAL_FLOATS)]
+            if kind == "f32" and math.isfinite(fval) and abs(fval) > 3.4e38:
+                fval = math.copysign(math.inf, fval)
+            _pack_into(buf, FLOAT_FMT[kind], off, fval)
     return bytes(buf)
 
 
@@ -206,8 +206,13 @@ def unit_quaternions() -> st.SearchStrategy[tuple[float, float, float, float]]:
     return (
         st.tuples(comp, comp, comp, comp)
         .filter(lambda q: sum(c * c for c in q) > 1e-3)
-        .map(lambda q: tuple(c / math.sqrt(sum(x * x for x in q)) for c in q))  # type: ignore[return-value]
+        .map(_normalized)
     )
+
+
+def _normalized(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    n = math.sqrt(sum(x * x for x in q))
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
 def positions(scale: float = 10.0) -> st.SearchStrategy[tuple[float, float, float]]:

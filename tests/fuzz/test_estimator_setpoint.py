@@ -200,8 +200,11 @@ BODY_NAMES = ("bar", "v1", "v2")
 def _hover_datagram(fn: int) -> bytes:
     bodies = [
         wire.RigidBodyPose(
-            k, BODY_NAMES[k], tuple(map(float, p.position)), tuple(map(float, p.q_wxyz))
-        )  # type: ignore[arg-type]
+            k,
+            BODY_NAMES[k],
+            (float(p.position[0]), float(p.position[1]), float(p.position[2])),
+            (float(p.q_wxyz[0]), float(p.q_wxyz[1]), float(p.q_wxyz[2]), float(p.q_wxyz[3])),
+        )
         for k, p in enumerate(HOVER)
     ]
     return wire.encode_frame(wire.make_frame(fn, fn * 10_000, bodies))

@@ -259,7 +259,7 @@ def natnet_inputs(draw: st.DrawFn) -> dict[str, Any]:
 
 # found by this fuzzer: a frame whose server clock is unknown (0) falls back on the f64 timestamp;
 # one > 1.8e302 s overflowed ts * 1e6 to inf and round() raised OverflowError (fixed in natnet.py)
-REGRESSION_NATNET_TS = {
+REGRESSION_NATNET_TS: dict[str, Any] = {
     "version": (3, 1),
     "frame": natnet.encode_frame(1, [], (3, 1), 1e305, 0, 0.0),
     "layout": natnet_frame_layout((3, 1), 0),

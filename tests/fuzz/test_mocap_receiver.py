@@ -95,7 +95,7 @@ def _qtm(fn: int, k: int) -> bytes:
 def _qtm_decoder() -> Callable[[bytes], MocapFrame | None]:
     client = qualisys.QtmClient(
         MocapReceiver(BodyMap(*NAMES[:1], NAMES[1:]), ManualClock()), "h", udp_port=1
-    )  # type: ignore[arg-type]
+    )
     client._names = NAMES
     return client.decode_datagram
 
@@ -145,7 +145,7 @@ def run(proto: Protocol, base: int, rnd: random.Random, drawn: list[tuple[int, i
     spy = Spy(proto.decoder())
     rx = MocapReceiver(
         BodyMap(NAMES[0], NAMES[1:]), ManualClock(), allow_from=frozenset({ALLOWED[0]}), decoder=spy
-    )  # type: ignore[arg-type]
+    )
     rx.partial_frames = proto.partial
     fns = [base + 5 * k for k in range(VALID_PER_EXAMPLE)]
     packets = [proto.encode(fn, k) for k, fn in enumerate(fns)]
@@ -175,10 +175,9 @@ def run(proto: Protocol, base: int, rnd: random.Random, drawn: list[tuple[int, i
                     True,
                 )
             elif roll < 0.65:
-                src = packets[rnd.randrange(len(packets))]  # past or future frame
-                data = src
-                for m in random_mutations(rnd, rnd.randint(1, 3)):
-                    data = apply(data, proto.layout, m)
+                data = packets[rnd.randrange(len(packets))]  # past or future frame
+                for mut in random_mutations(rnd, rnd.randint(1, 3)):
+                    data = apply(data, proto.layout, mut)
                 send(data, ALLOWED, True)
             elif roll < 0.85:
                 send(rnd.randbytes(rnd.randrange(300)), ALLOWED, True)

@@ -70,9 +70,9 @@ def fuzz_datagrams(rnd: random.Random, n: int) -> list[tuple[str, bytes]]:
             enc = ap_enc if roll < 0.6 else foreign
             data = pack(enc, mk(enc, rnd))
             if roll < 0.4:
-                data = bytearray(data)
-                data[-12:-6] = b"\xff" * 6  # the forged far-future timestamp
-                data = bytes(data)
+                forged = bytearray(data)
+                forged[-12:-6] = b"\xff" * 6  # the forged far-future timestamp
+                data = bytes(forged)
         else:
             mk = ours[rnd.choice(list(ours))]
             data = pack(gcs_bad, mk(gcs_bad, rnd))

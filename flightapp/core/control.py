@@ -236,6 +236,25 @@ def xi_star(
     return x1, x2
 
 
+def bar_mass_from_xi(
+    params: SystemParams,
+    gains: tuple[VehicleGains, VehicleGains],
+    m_hat: float,
+    xi: tuple[float, float],
+) -> tuple[float, float]:
+    """Eq. 15 (corrected, see `xi_star`) turned around: the bar mass each vehicle's integral implies,
+        m = m_hat - xi_i k_iz^i m_i (d_j - d_i) / (g d_j),
+    meaningful once the integrators have settled with the bar airborne (xi_i = xi_i*)."""
+    d = (params.d1, params.d2)
+    out = []
+    for i in (0, 1):
+        di, dj = d[i], d[1 - i]
+        out.append(
+            m_hat - xi[i] * gains[i].ki_z * params.vehicles[i].mass * (dj - di) / (params.g * dj)
+        )
+    return out[0], out[1]
+
+
 def xi_star_saturated(
     params: SystemParams, gains: tuple[VehicleGains, VehicleGains], m_hat: float, s_i: float | None
 ) -> tuple[float, float] | None:

@@ -19,6 +19,7 @@ from flightapp.config.loader import Mission
 from flightapp.config.schema import SimFault
 from flightapp.core.model import STATE_DIM
 from flightapp.core.thrust import ThrustModel
+from flightapp.safety.autopilot_params import field_kit_values
 from flightapp.sim.autopilot import (
     AutopilotConfig,
     BatteryConfig,
@@ -166,16 +167,8 @@ class SimWorld:
         self.autopilots: list[MockAutopilot] = []
         for i, v in enumerate(cfg.vehicles):
             flavour = v.link.flavour
-            params_override: dict[str, float] = {}
-            if flavour == "ardupilot":  # as docs/field-kit.md asks
-                params_override["GUID_OPTIONS"] = 8.0  # thrust as thrust
-                params_override["GUID_TIMEOUT"] = 0.5  # stop following a stale target quickly
-                params_override["FS_GCS_ENABLE"] = 5.0  # flightapp gone: Land (Copter default: off)
-                params_override["SYSID_MYGCS"] = 245.0  # flightapp's system id is the GCS's
-            if flavour == "px4":
-                params_override["COM_OBL_RC_ACT"] = (
-                    4.0  # offboard loss: Land (Position needs our vision)
-                )
+            # as docs/field-kit.md asks (the preflight's own table, flightapp.safety)
+            params_override: dict[str, float] = field_kit_values(flavour)
             capacity_mah = (
                 simc.battery_capacity_mah.get(v.id, DEFAULT_BATTERY_MAH)
                 if simc

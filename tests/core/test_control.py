@@ -80,6 +80,29 @@ def test_xi_star_makes_z_star_an_equilibrium_of_the_closed_loop(
         assert np.max(np.abs(u_printed - M.equilibrium_input(paper_params))) > 1.0
 
 
+@pytest.mark.parametrize("m_hat_factor", [1.0, 0.0, 0.5, 2.0])
+def test_bar_mass_from_xi_inverts_xi_star(paper_params: SystemParams, m_hat_factor: float) -> None:
+    """Eq. 15 turned around: at xi = xi*, both vehicles' integrals give back the true bar mass."""
+    m_hat = m_hat_factor * paper_params.m
+    xi = C.xi_star(paper_params, (G1, G2), m_hat)
+    m1, m2 = C.bar_mass_from_xi(paper_params, (G1, G2), m_hat, xi)
+    assert m1 == pytest.approx(paper_params.m, rel=1e-14, abs=1e-14)
+    assert m2 == pytest.approx(paper_params.m, rel=1e-14, abs=1e-14)
+    # and away from it, it is not the true mass (the test can fail)
+    m_off = C.bar_mass_from_xi(paper_params, (G1, G2), m_hat, (xi[0] + 0.1, xi[1]))
+    assert abs(m_off[0] - paper_params.m) > 1e-3
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_bar_mass_from_xi_inverts_xi_star_random_systems(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    p = random_system(rng)
+    m_hat = float(rng.uniform(0.0, 2.0)) * p.m
+    xi = C.xi_star(p, (G1, G2), m_hat)
+    est = C.bar_mass_from_xi(p, (G1, G2), m_hat, xi)
+    np.testing.assert_allclose(est, (p.m, p.m), rtol=1e-12)
+
+
 def test_saturated_xi_star_is_an_equilibrium_of_the_saturated_law(
     paper_params: SystemParams,
 ) -> None:

@@ -115,6 +115,7 @@ class HoverPort:
 # ---------------------------------------------------------------------------- role: autopilots
 async def _autopilots(args: argparse.Namespace) -> None:
     from flightapp.clock import WallClock
+    from flightapp.safety.autopilot_params import field_kit_values
     from flightapp.sim.autopilot import AutopilotConfig, LinkConfig, MockAutopilot
 
     mission = load_mission(args.mission, args.set or ())
@@ -122,12 +123,8 @@ async def _autopilots(args: argparse.Namespace) -> None:
     clock = WallClock()
     aps = []
     for i, v in enumerate(mission.config.vehicles):
-        # what the preflight's parameter checks ask (as flightapp.sim.world sets them)
-        params = (
-            {"GUID_OPTIONS": 8.0, "GUID_TIMEOUT": 0.5, "FS_GCS_ENABLE": 5.0, "SYSID_MYGCS": 245.0}
-            if v.link.flavour == "ardupilot"
-            else {"COM_OBL_RC_ACT": 4.0}
-        )
+        # what the preflight's parameter checks ask (the table flightapp.sim.world reads too)
+        params = field_kit_values(v.link.flavour)
         cfg = AutopilotConfig(
             flavour=v.link.flavour,
             instance=i,

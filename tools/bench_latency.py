@@ -2,6 +2,7 @@
 
     .venv/bin/python tools/bench_latency.py [--rates 100 250 500] [--backends pymavlink mavsdk]
         [--seconds 20] [--warmup 3] [--runs 3] [--overload 1000] [--profile] [--no-echo]
+        [--chrt PRIO | --app-rt PRIO] [--baseline-src DIR]
 
 Three processes per configuration (tools/_benchpeer.py, tools/_benchapp.py):
 - the *probe* streams mocap frames (wire format v1, static hover poses with 1 mm noise) at R Hz to
@@ -23,313 +24,52 @@ that had already arrived when the previous cycle's setpoints went out (newest-wi
 The floor: the same probe against a bare asyncio echo (_benchpeer.py echo) that answers each mocap
 datagram with two SET_ATTITUDE_TARGET-sized datagrams, one per vehicle socket; measured identically.
 Each figure is the median over --runs runs (the machine is shared and noisy); max is the max of all.
+
+--baseline-src DIR measures, in the same run, the app of another source tree (a checkout of an
+older commit): the app process gets DIR first on its PYTHONPATH and runs DIR's own
+tools/_benchapp.py (it matches DIR's runtime); the probe and the autopilots stay this tree's. Runs
+alternate this tree / DIR; each configuration prints both rows and the ratio this / DIR.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import signal
-import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
 
 import numpy as np
 
-from flightapp.log.flightlog import read_log
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-ROOT = Path(__file__).resolve().parent.parent
-TOOLS = ROOT / "tools"
-PY = sys.executable
-DEFAULT_MISSION = ROOT / "missions" / "paper_experiment.yaml"
-PREFIX: list[str] = []  # e.g. ["chrt", "-f", "10"] (--chrt): run every bench process at RT priority
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@dataclass
-class RunStats:
-    label: str
-    cycles: int
-    p50_us: float
-    p99_us: float
-    max_us: float
-    skipped: int
-    frames: int
-    stale_takes: int = 0
-    max_backlog: int = 0
-    lag_hist: dict[int, int] = field(default_factory=dict)
-    app_latency_p50_us: float | None = None  # the app's own figure: receive callback -> sent
-    notes: list[str] = field(default_factory=list)
-    burst_skips: int = 0  # skips where the source sent the next frame < 0.6 period later
-    # each vehicle's own setpoint (frame sent -> that vehicle's SET_ATTITUDE_TARGET arrived), p50
-    vehicle_p50_us: tuple[float, float] | None = None
-
-
-def _pct(a: np.ndarray, q: float) -> float:
-    return float(np.percentile(a, q)) if a.size else float("nan")
-
-
-def _start(cmd: list[str], log: IO[str]) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [*PREFIX, *cmd],
-        stdout=subprocess.PIPE,
-        stderr=log,
-        text=True,
-        cwd=ROOT,
-        start_new_session=True,
-    )
-
-
-def _wait_ready(p: subprocess.Popen[str], what: str, within: float = 30.0) -> None:
-    assert p.stdout is not None
-    t_end = time.monotonic() + within
-    while time.monotonic() < t_end:
-        line = p.stdout.readline()
-        if line.strip() == "ready":
-            return
-        if not line and p.poll() is not None:
-            raise RuntimeError(f"{what} exited with {p.returncode} before it was ready")
-    raise RuntimeError(f"{what}: not ready within {within:g} s")
-
-
-def _stop(p: subprocess.Popen[str], within: float = 10.0) -> str:
-    """SIGTERM the process we started (by its pid), collect its stdout."""
-    if p.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(p.pid, signal.SIGTERM)
-    try:
-        out, _ = p.communicate(timeout=within)
-    except subprocess.TimeoutExpired:
-        os.kill(p.pid, signal.SIGKILL)
-        out, _ = p.communicate()
-    return out or ""
-
-
-def run_app(
-    mission: Path,
-    backend: str,
-    rate: float,
-    seconds: float,
-    warmup: float,
-    workdir: Path,
-    profile: str | None = None,
-    app_args: tuple[str, ...] = (),
-) -> tuple[RunStats, dict[str, Any]]:
-    m, p0, p1, t0, t1, a0, a1 = (free_udp_port() for _ in range(7))
-    sets = [
-        f"vehicles[0].link.url=udpin://127.0.0.1:{p0}",
-        f"vehicles[1].link.url=udpin://127.0.0.1:{p1}",
-        "mocap.system=sim",  # the probe speaks the SITL wire format
-        f"mocap.port={m}",
-        f"mocap.rate_hz={rate:g}",
-        "mocap.listen=127.0.0.1",
-    ]
-    setargs = [x for s in sets for x in ("--set", s)]
-    out_json = workdir / f"probe-{backend}-{rate:g}.json"
-    errlog = open(workdir / "stderr.log", "a")  # noqa: SIM115 - closed below
-    probe = _start(
-        [
-            PY,
-            str(TOOLS / "_benchpeer.py"),
-            "probe",
-            "--mission",
-            str(mission),
-            *setargs,
-            "--rate",
-            f"{rate:g}",
-            "--seconds",
-            f"{seconds + 120:g}",
-            "--mocap-port",
-            str(m),
-            "--app-ports",
-            str(p0),
-            str(p1),
-            "--reply-ports",
-            str(a0),
-            str(a1),
-            "--tap-ports",
-            str(t0),
-            str(t1),
-            "--out",
-            str(out_json),
-        ],
-        errlog,
-    )
-    aps = None
-    try:
-        _wait_ready(probe, "probe")
-        aps = _start(
-            [
-                PY,
-                str(TOOLS / "_benchpeer.py"),
-                "autopilots",
-                "--mission",
-                str(mission),
-                *setargs,
-                "--tap-ports",
-                str(t0),
-                str(t1),
-            ],
-            errlog,
-        )
-        _wait_ready(aps, "autopilots")
-        cmd = [
-            PY,
-            str(TOOLS / "_benchapp.py"),
-            "--mission",
-            str(mission),
-            *setargs,
-            "--seconds",
-            f"{seconds + warmup + 5:g}",
-            "--log-dir",
-            str(workdir / "logs"),
-            "--backends",
-            backend,
-            backend,
-        ]
-        if profile:
-            cmd += ["--profile", profile]
-        cmd += list(app_args)
-        app = subprocess.run(
-            [*PREFIX, *cmd],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            timeout=seconds + warmup + 120,
-        )
-        errlog.write(app.stderr)
-    finally:
-        _stop(probe)
-        if aps is not None:
-            _stop(aps)
-        errlog.close()
-    line = next((ln for ln in app.stdout.splitlines() if ln.startswith("BENCHAPP ")), None)
-    if line is None:
-        raise RuntimeError(f"app run failed ({app.returncode}):\n{app.stderr[-3000:]}")
-    info: dict[str, Any] = json.loads(line[len("BENCHAPP ") :])
-    probe_out = json.loads(out_json.read_text())
-    try:
-        stats = analyse_app(f"{backend} {rate:g} Hz", probe_out, Path(info["log"]), warmup, seconds)
-    except (RuntimeError, ValueError, IndexError) as exc:
-        faults = [e for e in info.get("events", []) if "fault" in e or "FAILED" in e]
-        raise FlightFailed(f"{exc}; the app's faults: {faults[:4]}") from exc
-    return stats, info
-
-
-class FlightFailed(RuntimeError):
-    """The benchmarked flight did not fly (e.g. a preflight check failed on a loaded machine)."""
-
-
-def run_app_retry(*args: Any, tries: int = 6, **kw: Any) -> tuple[RunStats, dict[str, Any]]:
-    """run_app, again when the flight did not get airborne (said on stdout)."""
-    for k in range(tries):
-        try:
-            return run_app(*args, **kw)
-        except FlightFailed as exc:
-            if k == tries - 1:
-                raise
-            print(f"  note: flight failed, retrying: {exc}", flush=True)
-    raise AssertionError("unreachable")
-
-
-def analyse_app(
-    label: str, probe: dict[str, Any], log_path: Path, warmup: float, seconds: float
-) -> RunStats:
-    frame_t = np.asarray(probe["frames"])  # index k-1: frame k
-    sp = [np.asarray(probe["setpoints"][0]), np.asarray(probe["setpoints"][1])]
-    recs = [r.data for r in read_log(log_path, {"/control"})]
-    if not recs:
-        raise RuntimeError(f"{label}: no /control record in the flight log")
-    notes = []
-    n = min(len(recs), sp[0].size, sp[1].size)
-    if not len(recs) == sp[0].size == sp[1].size:
-        notes.append(
-            f"count mismatch: {len(recs)} /control records, setpoints {sp[0].size}/{sp[1].size}"
-        )
-    frames = np.array([int(r["frame"]) for r in recs[:n]])
-    flying = np.array([r["phase"] != "ground" for r in recs[:n]])
-    app_lat = np.array([float(r["latency_s"]) for r in recs[:n]])
-    done = np.maximum(sp[0][:n], sp[1][:n])
-    sent = frame_t[frames - 1]
-    idx = np.flatnonzero(flying)
-    if idx.size == 0:
-        raise RuntimeError(f"{label}: no cycle in flight (see the app's events)")
-    t_first = sent[idx[0]]
-    win = idx[(sent[idx] >= t_first + warmup) & (sent[idx] < t_first + warmup + seconds)]
-    lat = (done[win] - sent[win]) * 1e6
-    # alignment check: record j's own clock stamp vs the arrival of setpoint pair j must keep a
-    # constant offset (clock offset + latency); lost records mid-log would shift it by periods
-    t_rec = np.array([float(r["t"]) for r in recs[:n]])
-    off = done[win] - t_rec[win]
-    k = max(1, win.size // 10)
-    drift = abs(float(np.median(off[-k:]) - np.median(off[:k])))
-    if drift > 2e-3:
-        notes.append(f"record/setpoint alignment suspect: offset drifts {drift * 1e3:.1f} ms")
-    used = set(frames[win].tolist())
-    f_lo, f_hi = int(frames[win].min()), int(frames[win].max())
-    skipped_frames = [k for k in range(f_lo, f_hi + 1) if k not in used]
-    skipped = len(skipped_frames)
-    # a skip where the source itself ran late: the probe sends frames at least half a period
-    # apart and catches up from there, so a next frame < 0.6 period later means the probe was
-    # late by about half a period or more (the host did not run it either)
-    # (the probe itself was late and caught up), so two frames met in the app's socket anyway
-    period = float(np.median(np.diff(frame_t))) if frame_t.size > 1 else 0.0
-    burst = sum(
-        1 for k in skipped_frames if k < frame_t.size and frame_t[k] - frame_t[k - 1] < 0.6 * period
-    )
-    # newest-wins: frames already delivered when the previous cycle's setpoints went out
-    stale = 0
-    backlog_max = 0
-    lag_hist: dict[int, int] = {}
-    for j in win:
-        if j == 0:
-            continue
-        avail = int(np.searchsorted(frame_t, done[j - 1] - 50e-6, side="right"))  # newest frame no.
-        back = avail - int(frames[j])
-        if back > 0:
-            stale += 1
-            backlog_max = max(backlog_max, back)
-        newer = int(np.searchsorted(frame_t, done[j], side="right")) - int(frames[j])
-        lag_hist[newer] = lag_hist.get(newer, 0) + 1
-    return RunStats(
-        label,
-        int(win.size),
-        _pct(lat, 50),
-        _pct(lat, 99),
-        float(lat.max()),
-        skipped,
-        f_hi - f_lo + 1,
-        stale,
-        backlog_max,
-        dict(sorted(lag_hist.items())),
-        _pct(app_lat[win] * 1e6, 50),
-        notes,
-        burst,
-        (
-            _pct((sp[0][:n][win] - sent[win]) * 1e6, 50),
-            _pct((sp[1][:n][win] - sent[win]) * 1e6, 50),
-        ),
-    )
+from _benchrun import (  # tools/_benchrun.py: the shared pieces
+    DEFAULT_MISSION,
+    PREFIX,
+    PY,
+    ROOT,
+    TOOLS,
+    RunStats,
+    combine,
+    free_udp_port,
+    pct,
+    print_table,
+    run_app_retry,
+    start_process,
+    stop_process,
+    wait_ready,
+)
 
 
 def run_echo(rate: float, seconds: float, warmup: float, workdir: Path, mission: Path) -> RunStats:
     m, a0, a1 = (free_udp_port() for _ in range(3))
     out_json = workdir / f"echo-{rate:g}.json"
     errlog = open(workdir / "stderr.log", "a")  # noqa: SIM115 - closed below
-    echo = _start(
+    echo = start_process(
         [
             PY,
             str(TOOLS / "_benchpeer.py"),
@@ -343,7 +83,7 @@ def run_echo(rate: float, seconds: float, warmup: float, workdir: Path, mission:
         errlog,
     )
     try:
-        _wait_ready(echo, "echo")
+        wait_ready(echo, "echo")
         probe = subprocess.run(
             [
                 *PREFIX,
@@ -372,7 +112,7 @@ def run_echo(rate: float, seconds: float, warmup: float, workdir: Path, mission:
         )
         errlog.write(probe.stderr)
     finally:
-        _stop(echo)
+        stop_process(echo)
         errlog.close()
     d = json.loads(out_json.read_text())
     ft = np.asarray(d["frames"])
@@ -388,8 +128,8 @@ def run_echo(rate: float, seconds: float, warmup: float, workdir: Path, mission:
     return RunStats(
         f"echo {rate:g} Hz",
         int(sel.size),
-        _pct(lat, 50),
-        _pct(lat, 99),
+        pct(lat, 50),
+        pct(lat, 99),
         float(lat.max()),
         int(ft.size - n),
         int(ft.size),
@@ -478,6 +218,20 @@ def _row(s: RunStats, floor: RunStats | None) -> str:
     )
 
 
+def ratio_line(new: RunStats, old: RunStats) -> str:
+    """new / old of each latency figure (below 1: the new tree is faster)."""
+
+    def r(a: float | None, b: float | None) -> str:
+        return "n/a" if a is None or b is None or b == 0 else f"{a / b:.2f}"
+
+    return (
+        f"ratio this tree / baseline: p50 {r(new.p50_us, old.p50_us)}, p99 "
+        f"{r(new.p99_us, old.p99_us)}, max {r(new.max_us, old.max_us)}, app p50 "
+        f"{r(new.app_latency_p50_us, old.app_latency_p50_us)}; skipped {new.skipped} vs "
+        f"{old.skipped}"
+    )
+
+
 HEADER = (
     f"{'config':<20} {'cycles':>7} {'p50 us':>8} {'p99 us':>8} {'max us':>8} "
     f"{'skipped/frames':>14} {'late':>6} {'stale':>5} {'app p50':>8} {'v1/v2 p50':>9}  "
@@ -527,7 +281,21 @@ def main(argv: list[str] | None = None) -> int:
         help="run the app and its peers on the flightapp in DIR (an A/B against "
         "another copy of the tree; the tools stay these)",
     )
+    ap.add_argument(
+        "--baseline-src",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also measure the app of the source tree DIR (e.g. a checkout of an older commit), "
+        "in the same run: its flightapp first on PYTHONPATH, its own tools/_benchapp.py; runs "
+        "alternate this tree / DIR and a line gives the ratio this / DIR of each figure",
+    )
     args = ap.parse_args(argv)
+    if (
+        args.baseline_src is not None
+        and not (args.baseline_src / "tools" / "_benchapp.py").is_file()
+    ):
+        ap.error(f"--baseline-src {args.baseline_src}: no tools/_benchapp.py there")
     if args.pythonpath:
         os.environ["PYTHONPATH"] = args.pythonpath
     work = Path(tempfile.mkdtemp(prefix="bench_latency-"))
@@ -554,24 +322,35 @@ def main(argv: list[str] | None = None) -> int:
             ]
             floors[rate] = _median_stats(runs)
             print(_row(floors[rate], None), flush=True)
+    base = args.baseline_src.resolve() if args.baseline_src is not None else None
+    # with a baseline: this tree and the baseline's, alternating run by run (new, old, new, ...)
+    # so that both see the same drift of a shared machine's load
+    sides: list[Path | None] = [None] if base is None else [ROOT, base]
     for backend in args.backends:
         for rate in args.rates:
-            runs = []
+            by_src: dict[Path | None, list[RunStats]] = {src: [] for src in sides}
             for _ in range(args.runs):
-                st, info = run_app_retry(
-                    args.mission,
-                    backend,
-                    rate,
-                    args.seconds,
-                    args.warmup,
-                    work,
-                    app_args=app_args,
-                )
-                if st.notes or "exceeded" not in str(info["abort_reason"]):
-                    print(f"  note: {st.notes} abort: {info['abort_reason']}")
-                runs.append(st)
-            results[(backend, rate)] = _median_stats(runs)
+                for src in sides:
+                    st, info = run_app_retry(
+                        args.mission,
+                        backend,
+                        rate,
+                        args.seconds,
+                        args.warmup,
+                        work,
+                        app_args=app_args,
+                        src=src,
+                    )
+                    if st.notes or "exceeded" not in str(info["abort_reason"]):
+                        print(f"  note: {st.notes} abort: {info['abort_reason']}")
+                    by_src[src].append(st)
+            results[(backend, rate)] = _median_stats(by_src[sides[0]])
             print(_row(results[(backend, rate)], floors.get(rate)), flush=True)
+            if base is not None:
+                old = _median_stats(by_src[base])
+                old.label = f"{old.label} (baseline)"
+                print(_row(old, floors.get(rate)), flush=True)
+                print("  " + ratio_line(results[(backend, rate)], old), flush=True)
     if args.overload:
         st, info = run_app_retry(
             args.mission,
@@ -593,8 +372,6 @@ def main(argv: list[str] | None = None) -> int:
         st, info = run_app_retry(
             args.mission, "pymavlink", 250.0, args.seconds, args.warmup, work, profile="stages"
         )
-        from profile_cycle import combine, print_table  # tools/profile_cycle.py, its table
-
         print_table(combine([info["stages"]]), "where the time goes (pymavlink, 250 Hz, in flight)")
         st, info = run_app_retry(
             args.mission, "pymavlink", 250.0, args.seconds, args.warmup, work, profile="cprofile"

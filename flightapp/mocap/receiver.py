@@ -175,6 +175,8 @@ class MocapReceiver(asyncio.DatagramProtocol):
         self.counters = ReceiverCounters()
         self.slot = NewestFrame()
         self.on_frame = on_frame
+        # further listeners of every accepted frame (`subscribe`), after on_frame
+        self._listeners: tuple[Callable[[MocapFrame], None], ...] = ()
         self._newest_frame_number: int | None = None
         self._held: MocapFrame | None = None
         self._sock: socket.socket | None = None
@@ -200,6 +202,16 @@ class MocapReceiver(asyncio.DatagramProtocol):
         self._sock, self._loop = sock, loop
         loop.add_reader(sock.fileno(), self._readable)
         return int(sock.getsockname()[1])
+
+    def subscribe(self, listener: Callable[[MocapFrame], None]) -> Callable[[], None]:
+        """Call `listener` with every accepted frame until the returned function is called (for
+        a measurement over a window, e.g. the preflight's mocap rate: nobody's hook is replaced)."""
+        self._listeners = (*self._listeners, listener)
+
+        def unsubscribe() -> None:
+            self._listeners = tuple(x for x in self._listeners if x is not listener)
+
+        return unsubscribe
 
     def close(self) -> None:
         if self._sock is not None:
@@ -310,6 +322,9 @@ class MocapReceiver(asyncio.DatagramProtocol):
         self.slot.put(obs)
         if self.on_frame is not None:
             self.on_frame(frame)
+        if self._listeners:
+            for listener in self._listeners:
+                listener(frame)
         if not self._draining:  # a frame handed in by a stream client (or a test): now
             consumer = self.slot.consumer
             if consumer is not None:

@@ -23,6 +23,7 @@ from flightapp.mavlink.modes import Flavour
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
 from flightapp.runtime.events import FlightSummary
 from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
+from flightapp.runtime.probe import NULL_PROBE, Probe
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +47,7 @@ class LaunchOptions:
     backends: tuple[str, str] | None = None  # override each vehicle's link backend
     control_socket: bool = True  # serve the local control socket (flightapp abort / monitor)
     rt_priority: int | None = None  # SCHED_FIFO priority for the flight (runtime/realtime.py)
+    probe: Probe = NULL_PROBE  # the runtime's stage hooks (runtime/probe.py; the benchmarks')
 
 
 def free_udp_port() -> int:
@@ -194,7 +196,7 @@ async def fly(
 
         rt_opts = replace(rt_opts, control_socket=default_socket_path(mission.name))
     runtime = FlightRuntime(
-        mission, clock, links, receiver, flight_log, rt_opts, inbox, opts.timing
+        mission, clock, links, receiver, flight_log, rt_opts, inbox, opts.timing, opts.probe
     )
     loop = asyncio.get_running_loop()
     if opts.install_signal_handlers:

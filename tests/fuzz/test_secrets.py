@@ -89,7 +89,7 @@ async def test_signing_key_never_logged(caplog: pytest.LogCaptureFixture) -> Non
             [r[2] for r in flog.records], default=repr
         ),
         "summary": repr(summary) + json.dumps(summary.as_json(), default=repr),
-        "events": repr(rt.state.events),
+        "events": repr(rt.events),
         "logging": "\n".join(
             f"{r.getMessage()} {r.exc_text or ''} {r.args!r}" for r in caplog.records
         ),

@@ -122,3 +122,22 @@ async def test_a_backlog_in_the_kernel_is_drained_and_the_newest_frame_wins() ->
     finally:
         tx.close()
         rx.close()
+
+
+def test_a_subscriber_sees_every_accepted_frame_beside_on_frame_until_it_unsubscribes() -> None:
+    from flightapp.mocap.wire import decode_frame
+
+    hooked: list[int] = []
+    rx = MocapReceiver(BODIES, WallClock(), on_frame=lambda f: hooked.append(f.frame_number))
+    seen: list[int] = []
+    unsubscribe = rx.subscribe(lambda f: seen.append(f.frame_number))
+    for k in (1, 2, 3):
+        frame = decode_frame(_frame(k))
+        assert frame is not None
+        assert rx.accept(frame)
+    unsubscribe()
+    frame = decode_frame(_frame(4))
+    assert frame is not None
+    assert rx.accept(frame)
+    assert seen == [1, 2, 3]
+    assert hooked == [1, 2, 3, 4]  # nobody's hook was replaced

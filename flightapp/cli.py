@@ -338,7 +338,7 @@ def _run_sim(args: argparse.Namespace) -> int:
     if mission is None:
         return EXIT_INVALID
     simc = mission.config.sim
-    speed = args.speed if args.speed is not None else (simc.speed if simc is not None else 1.0)
+    speed = args.speed if args.speed is not None else simc.speed
     if not speed > 0:
         print(f"flightapp: --speed must be > 0, got {speed}", file=sys.stderr)
         return EXIT_INVALID

@@ -759,8 +759,7 @@ def main(argv: list[str] | None = None) -> int:
         _install_cprofile()
     mission = load_mission(args.mission, args.set)
     if args.profile == "stages":
-        mc = mission.config.mocap
-        _install_stages(mc.rate_hz if mc is not None else 100.0)
+        _install_stages(mission.config.mocap.rate_hz)
     opts = LaunchOptions(
         sim=False,
         log_dir=Path(args.log_dir),

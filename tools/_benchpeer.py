@@ -76,9 +76,9 @@ def hover_scene(mission: Mission) -> Scene:
     mcfg = mission.config.mocap
     ids = mission.vehicle_ids
     names = (
-        mcfg.bar_body if mcfg is not None else "bar",
-        (mcfg.vehicle_bodies.get(ids[0], ids[0]) if mcfg is not None else ids[0]),
-        (mcfg.vehicle_bodies.get(ids[1], ids[1]) if mcfg is not None else ids[1]),
+        mcfg.bar_body,
+        mcfg.vehicle_bodies.get(ids[0], ids[0]),
+        mcfg.vehicle_bodies.get(ids[1], ids[1]),
     )
     return Scene(names, tuple(pos), yaw)
 

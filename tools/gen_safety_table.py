@@ -9,15 +9,20 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from flightapp.config import load_mission
+from flightapp.config.limits import limits_from_mission
 from flightapp.safety.supervisor import table_rows
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "safety.md"
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "safety.md"
+MISSION = ROOT / "missions" / "paper_experiment.yaml"  # the debounces are the same for any mission
 BEGIN, END = "<!-- rules:begin (tools/gen_safety_table.py) -->", "<!-- rules:end -->"
 
 
 def table() -> str:
     lines = ["| rule | response | debounce | condition |", "|---|---|---|---|"]
-    lines += [f"| `{r}` | {resp} | {deb} | {cond} |" for r, resp, deb, cond in table_rows()]
+    lim = limits_from_mission(load_mission(MISSION)).supervisor
+    lines += [f"| `{r}` | {resp} | {deb} | {cond} |" for r, resp, deb, cond in table_rows(lim)]
     return "\n".join(lines)
 
 

@@ -16,7 +16,9 @@ import yaml
 from pydantic import BaseModel, ValidationError
 from pydantic_core import ErrorDetails
 
+from flightapp.config.documents import FORMAT_VERSION, MISSION_ONLY_KEYS, SYSTEM_KEYS, MissionConfig
 from flightapp.config.errors import ConfigError, ConfigIssue
+from flightapp.config.fields import FieldIssues
 from flightapp.config.overrides import (
     Override,
     OverrideError,
@@ -27,14 +29,7 @@ from flightapp.config.overrides import (
     parse_override,
     unwrap_type,
 )
-from flightapp.config.schema import (
-    FORMAT_VERSION,
-    MISSION_ONLY_KEYS,
-    SYSTEM_KEYS,
-    FieldIssues,
-    MissionConfig,
-    Plan,
-)
+from flightapp.config.plan import Plan
 from flightapp.core.params import (
     BaseGains,
     ControllerConfig,
@@ -43,6 +38,8 @@ from flightapp.core.params import (
     VehicleGains,
 )
 from flightapp.core.thrust import ThrustModel
+from flightapp.flight.plan import plan_trajectory
+from flightapp.flight.trajectory import ReferenceTrajectory
 
 _CONFIG_FILE_KEYS = ("format_version", "description", *SYSTEM_KEYS)
 
@@ -126,6 +123,15 @@ class Mission:
     @property
     def plan(self) -> Plan | None:
         return self.config.plan
+
+    def trajectory(self) -> tuple[ReferenceTrajectory, float]:
+        """The plan as a bar reference on the plan's clock, and the plan's end time [s]."""
+        if self.plan is None:
+            raise ValueError(f"{self.path}: the mission has no plan to fly")
+        try:
+            return plan_trajectory(self.plan.timeline())
+        except ValueError as e:
+            raise ValueError(f"{self.path}: {e}") from None
 
     def system_params(self) -> SystemParams:
         return self.config.system_params()

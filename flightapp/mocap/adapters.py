@@ -56,8 +56,6 @@ def convention_of(mcfg: MocapConfig) -> SourceConvention | None:
 def body_map(mission: Mission) -> BodyMap:
     mcfg = mission.config.mocap
     a, b = mission.vehicle_ids
-    if mcfg is None:
-        return BodyMap("bar", (a, b))
     return BodyMap(mcfg.bar_body, (mcfg.vehicle_bodies.get(a, a), mcfg.vehicle_bodies.get(b, b)))
 
 
@@ -111,7 +109,7 @@ def make_mocap_source(
     allow_from: frozenset[str] | None = None,
 ) -> MocapSource:
     """The mission's mocap input. `listen`/`port` override the mission's (SITL: 127.0.0.1, 0)."""
-    mcfg = mission.config.mocap or MocapConfig(system="sim")
+    mcfg = mission.config.mocap
     bodies = body_map(mission)
     allow = allow_from
     if allow is None and mcfg.allow_from is not None:

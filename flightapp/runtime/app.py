@@ -22,7 +22,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +30,9 @@ import numpy as np
 
 from flightapp import frames
 from flightapp.clock import Clock
+from flightapp.config.limits import limits_from_mission
 from flightapp.config.loader import Mission
-from flightapp.config.schema import SafetyConfig
 from flightapp.core.analysis import analyze
-from flightapp.core.model import tension_at_equilibrium as M_static_tensions
-from flightapp.core.params import BarReference
 from flightapp.flight.cycle import CycleOutput, FlightController, MotionCommand, VehicleLimits
 from flightapp.flight.estimator import (
     FREEZE_FRAMES_LIVE,
@@ -44,7 +42,6 @@ from flightapp.flight.estimator import (
 )
 from flightapp.flight.profile import MotionProfile, Phase, ProfileTiming
 from flightapp.flight.setpoints import AttitudeThrustSetpoint, force_to_setpoint
-from flightapp.flight.trajectory import PoseTarget, ReferenceTrajectory, Transition
 from flightapp.links.base import AutopilotStatus, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter
 from flightapp.mavlink.modes import Flavour, ModeIntent
@@ -54,7 +51,7 @@ from flightapp.runtime.events import EventKind, FlightEvent, FlightStats, Flight
 from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
 from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot
 from flightapp.safety import preflight
-from flightapp.safety.supervisor import Limits, Observations, Response, Supervisor, VehicleObs
+from flightapp.safety.supervisor import Observations, Response, Supervisor, VehicleObs
 
 log = logging.getLogger(__name__)
 
@@ -113,33 +110,6 @@ class _State:
     events: list[FlightEvent] = field(default_factory=list)
 
 
-def plan_trajectory(mission: Mission) -> tuple[ReferenceTrajectory, float]:
-    """The mission's plan as a reference trajectory on the plan's clock, and the plan's end time."""
-    plan = mission.plan
-    if plan is None:
-        raise ValueError(f"{mission.path}: the mission has no plan to fly")
-    steps = plan.timeline()
-    targets: list[PoseTarget] = []
-    end = 0.0
-    initial: BarReference | None = None
-    for st in steps:
-        if st.kind == "land":
-            end = st.start
-            break
-        ref = BarReference(tuple(st.target), math.radians(st.yaw_deg))  # type: ignore[arg-type]
-        if initial is None:
-            initial = ref
-        trans = Transition.MINJERK if st.transition == "minjerk" else Transition.STEP
-        label = f"{st.kind} ({ref.position[0]:.2f}, {ref.position[1]:.2f}, {ref.position[2]:.2f}) m, {st.yaw_deg:.0f} deg"
-        targets.append(
-            PoseTarget(st.start, ref.position, ref.yaw, trans, st.transition_time, label)
-        )
-        end = st.end if st.end is not None else st.start + st.transition_time
-    if initial is None:
-        raise ValueError(f"{mission.path}: the plan has no pose")
-    return ReferenceTrajectory(initial, targets), end
-
-
 class FlightRuntime:
     def __init__(
         self,
@@ -165,17 +135,16 @@ class FlightRuntime:
         )
         self.params = mission.system_params()
         self.ctrl_cfg = mission.controller_config()
-        safety = mission.config.safety
-        max_tilt = math.radians(safety.max_tilt_deg if safety is not None else 35.0)
+        max_tilt = math.radians(mission.config.safety.max_tilt_deg)
         tms = mission.thrust_models()
         self.limits = (VehicleLimits(tms[0], max_tilt), VehicleLimits(tms[1], max_tilt))
-        rate = mission.config.mocap.rate_hz if mission.config.mocap is not None else 100.0
+        rate = mission.config.mocap.rate_hz
         self.mocap_rate = rate
         self.estimator = MocapEstimator(
             rate_hz=rate, gate=MocapGate(freeze_frames=FREEZE_FRAMES_LIVE)
         )
         self.controller = FlightController(self.ctrl_cfg, self.limits)
-        traj, end = plan_trajectory(mission)
+        traj, end = mission.trajectory()
         self.profile = MotionProfile(self.params, traj, end, timing or ProfileTiming())
         self.state = _State()
         self.stats = FlightStats()
@@ -190,31 +159,8 @@ class FlightRuntime:
         self._write_in_flight: asyncio.Future[None] | None = None
         self._latencies: deque[float] = deque(maxlen=250)
         self._done = False
-        T = M_static_tensions(self.params)
-        safety_cfg = mission.config.safety
-        lo = getattr(safety_cfg, "tension_min_n", None) if safety_cfg is not None else None
-        hi = getattr(safety_cfg, "tension_max_n", None) if safety_cfg is not None else None
-        self.tension_limits = (
-            float(lo) if lo is not None else 0.3 * min(T),
-            float(hi) if hi is not None else 2.5 * max(T),
-        )
-        fence = safety_cfg.geofence if safety_cfg is not None else None
-        lim = Limits(
-            tension_min_n=self.tension_limits[0],
-            tension_max_n=self.tension_limits[1],
-            geofence_min=(fence.min[0], fence.min[1], fence.min[2]) if fence is not None else None,
-            geofence_max=(fence.max[0], fence.max[1], fence.max[2]) if fence is not None else None,
-        )
-        if safety_cfg is not None:
-            lim = replace(
-                lim,
-                max_bar_tilt_deg=safety_cfg.max_bar_tilt_deg,
-                max_position_error_m=safety_cfg.max_position_error_m,
-                land_position_error_m=safety_cfg.land_position_error_m,
-                mocap_lost_s=safety_cfg.mocap_lost_s,
-                link_lost_s=safety_cfg.link_lost_s,
-                battery_land_pct=safety_cfg.battery_land_pct,
-            )
+        lim = limits_from_mission(mission).supervisor
+        self.tension_limits = (lim.tension_min_n, lim.tension_max_n)
         self.supervisor = Supervisor(lim)
         self._t_last_cycle: float | None = None
         self._warned: set[str] = set()
@@ -445,17 +391,7 @@ class FlightRuntime:
         return fails
 
     def _preflight_limits(self) -> preflight.PreflightLimits:
-        s = self.mission.config.safety or SafetyConfig()
-        return preflight.PreflightLimits(
-            max_heartbeat_age_s=s.link_lost_s,
-            min_mocap_rate_fraction=s.min_mocap_rate_fraction,
-            geometry_tol_m=s.preflight_geometry_tol_m,
-            ground_height_m=s.preflight_ground_height_m,
-            attitude_tol_deg=s.preflight_attitude_tol_deg,
-            heading_tol_deg=s.preflight_heading_tol_deg,
-            battery_arm_pct=s.battery_arm_pct,
-            max_hover_thrust_fraction=s.max_hover_thrust_fraction,
-        )
+        return limits_from_mission(self.mission).preflight
 
     async def _mocap_rate_checks(
         self, lim: preflight.PreflightLimits
@@ -489,8 +425,7 @@ class FlightRuntime:
 
     async def _check_params(self, v: _VehicleRuntime) -> list[str]:
         """The autopilot's safety-relevant parameters, read back and judged (docs/field-kit.md)."""
-        safety = self.mission.config.safety
-        max_loss = safety.max_setpoint_loss_s if safety is not None else 1.0
+        max_loss = self.mission.config.safety.max_setpoint_loss_s
         fails: list[str] = []
 
         async def read(name: str) -> float | None:

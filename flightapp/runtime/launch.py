@@ -127,7 +127,7 @@ async def fly(
     mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None = None
 ) -> FlightSummary:
     simc = mission.config.sim
-    speed = opts.speed if opts.speed is not None else (simc.speed if simc is not None else 1.0)
+    speed = opts.speed if opts.speed is not None else simc.speed
     backends = opts.backends or tuple(v.link.backend for v in mission.config.vehicles)
     if opts.sim and speed != 1.0 and "mavsdk" in backends:
         raise LaunchError(
@@ -263,7 +263,7 @@ def run_flight(
     """Run a flight to its end on the right event loop: lockstep virtual time for SITL faster than
     real time (deterministic, immune to host load), the ordinary loop otherwise."""
     simc = mission.config.sim
-    speed = opts.speed if opts.speed is not None else (simc.speed if simc is not None else 1.0)
+    speed = opts.speed if opts.speed is not None else simc.speed
     if opts.sim and speed != 1.0:
         if opts.rt_priority is not None:
             raise LaunchError(

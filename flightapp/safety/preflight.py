@@ -44,18 +44,19 @@ MAV_STATE_NAMES = {
 }
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class PreflightLimits:
-    """The limits preflight judges against (from the mission's `safety:` section)."""
+    """The limits preflight judges against: the mission's `safety:` section, derived by
+    flightapp.config.limits.limits_from_mission (the defaults are the config's, docs/config.md)."""
 
-    max_heartbeat_age_s: float = 1.5  # safety.link_lost_s
-    min_mocap_rate_fraction: float = 0.9  # of the configured mocap rate, per body
-    geometry_tol_m: float = 0.1  # cable reach, bar level, floor
-    ground_height_m: float = 0.5  # body origins on the ground read at most this height
-    attitude_tol_deg: float = 5.0  # roll and pitch, autopilot vs mocap
-    heading_tol_deg: float = 10.0  # heading offset autopilot - mocap
-    battery_arm_pct: int = 40
-    max_hover_thrust_fraction: float = 0.85
+    max_heartbeat_age_s: float  # safety.link_lost_s
+    min_mocap_rate_fraction: float  # of the configured mocap rate, per body
+    geometry_tol_m: float  # cable reach, bar level, floor
+    ground_height_m: float  # body origins on the ground read at most this height
+    attitude_tol_deg: float  # roll and pitch, autopilot vs mocap
+    heading_tol_deg: float  # heading offset autopilot - mocap
+    battery_arm_pct: int
+    max_hover_thrust_fraction: float
 
 
 @dataclass(frozen=True, slots=True)

@@ -32,31 +32,38 @@ class Response(IntEnum):
     AUTOLAND = 4
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Limits:
+    """The supervisor's thresholds. Those without a default are the mission's (its `safety:`
+    section and its static tensions): flightapp.config.limits.limits_from_mission derives them, so
+    that they have one default, the config's (docs/config.md). The others are the supervisor's own.
+    """
+
+    # from the mission
+    mocap_lost_s: float  # the app can no longer control
+    link_lost_s: float  # no HEARTBEAT
+    tension_min_n: float  # below: a cable going slack
+    tension_max_n: float  # above: overload
+    geofence_min: tuple[float, float, float] | None
+    geofence_max: tuple[float, float, float] | None
+    max_bar_tilt_deg: float
+    max_position_error_m: float
+    land_position_error_m: float
+    battery_land_pct: int
+    # the supervisor's own
     mocap_warn_s: float = 0.06  # a body this old: the estimator is predicting
-    mocap_lost_s: float = 0.25  # the app can no longer control
-    link_lost_s: float = 1.5  # no HEARTBEAT
     loop_stall_s: float = 0.25  # no control cycle for this long
     loop_late_s: float = 0.05  # a late cycle (warning)
-    tension_min_n: float = 1.0  # below: a cable going slack
-    tension_max_n: float = 60.0  # above: overload
     tension_debounce_s: float = 0.3
     overload_land_s: float = 2.0  # overload that long: land
     cable_slack_frac: float = 0.08  # |q_i| < (1 - frac) l_i: slack (or an attachment came loose)
     cable_detached_m: float = 0.15  # |q_i| > l_i + this: the cable is gone
     cable_debounce_s: float = 0.3
-    geofence_min: tuple[float, float, float] | None = None
-    geofence_max: tuple[float, float, float] | None = None
     geofence_land_margin_m: float = 0.5  # this far outside: land
-    max_bar_tilt_deg: float = 25.0
     max_swing_rate: float = 1.5  # bar angular rate [rad/s]
-    max_position_error_m: float = 0.75
-    land_position_error_m: float = 1.5
     excursion_debounce_s: float = 0.5
     saturation_warn_s: float = 2.0
     thrust_limit_land_s: float = 2.0  # a vehicle at its thrust limit this long: land
-    battery_land_pct: int = 15
     hold_timeout_s: float = 60.0  # a HOLD no operator answers: land
     in_flight_height_m: float = 0.3  # a vehicle higher than this above its take-off spot is flying
 
@@ -435,7 +442,7 @@ class Decision:
 
 @dataclass(slots=True)
 class Supervisor:
-    limits: Limits = field(default_factory=Limits)
+    limits: Limits
     rules: tuple[Rule, ...] = RULES
     _since: dict[str, float] = field(default_factory=dict)
     _latched: Response = Response.OK
@@ -513,9 +520,9 @@ class Supervisor:
         return self._latched
 
 
-def table_rows() -> list[tuple[str, str, str, str]]:
-    """(rule, response, debounce, condition) for docs/safety.md."""
-    lim = Limits()
+def table_rows(lim: Limits) -> list[tuple[str, str, str, str]]:
+    """(rule, response, debounce, condition) for docs/safety.md (the debounces are the supervisor's
+    own limits, the same whatever the mission)."""
     return [
         (
             r.name,

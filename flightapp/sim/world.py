@@ -110,14 +110,14 @@ class SimWorld:
         gains = mission.gains()
         tms = mission.thrust_models()
         simc = cfg.sim
-        if simc is not None and simc.bar_mass_kg is not None:
+        if simc.bar_mass_kg is not None:
             # a bar heavier or lighter than configured (the fault suite's overweight bar)
             k = simc.bar_mass_kg / params.m
             params = replace(params, m=simc.bar_mass_kg, J=params.J * k)
-        self.seed = seed if seed is not None else (simc.seed if simc is not None else 0)
+        self.seed = seed if seed is not None else simc.seed
         k_r = k_r_actual or (gains[0].k_r, gains[1].k_r)
         # the airframes' true thrust may differ from the configured model (calibration tests)
-        scale = simc.thrust_scale if simc is not None else (1.0, 1.0)
+        scale = simc.thrust_scale
         true_tms = tuple(ThrustModel(tms[i].max_thrust * scale[i], tms[i].curve) for i in (0, 1))
         vcfg = tuple(SimVehicleConfig(thrust=true_tms[i], k_r=k_r[i]) for i in (0, 1))
         wcfg = WorldConfig(
@@ -142,24 +142,21 @@ class SimWorld:
         self.vehicle_ids = mission.vehicle_ids
         mcfg = cfg.mocap
         self._names = (
-            mcfg.bar_body if mcfg is not None else "bar",
-            *(
-                (mcfg.vehicle_bodies.get(vid, vid) if mcfg is not None else vid)
-                for vid in self.vehicle_ids
-            ),
+            mcfg.bar_body,
+            *(mcfg.vehicle_bodies.get(vid, vid) for vid in self.vehicle_ids),
         )
-        port = mcfg.port if mcfg is not None else 5005
+        port = mcfg.port
         self.mocap_target = mocap_target or ("127.0.0.1", port)
-        rate = mcfg.rate_hz if mcfg is not None else 100.0
+        rate = mcfg.rate_hz
         self.emitter = MocapEmitter(
             self._poses,
             self.mocap_target,
             clock,
             EmitterConfig(
                 rate_hz=rate,
-                position_noise_std_m=simc.mocap_noise_m if simc is not None else 0.0005,
-                orientation_noise_std_rad=simc.mocap_noise_rad if simc is not None else 0.002,
-                latency_s=simc.mocap_latency_s if simc is not None else 0.002,
+                position_noise_std_m=simc.mocap_noise_m,
+                orientation_noise_std_rad=simc.mocap_noise_rad,
+                latency_s=simc.mocap_latency_s,
                 seed=self.seed,
             ),
         )
@@ -176,15 +173,10 @@ class SimWorld:
                 params_override["COM_OBL_RC_ACT"] = (
                     4.0  # offboard loss: Land (Position needs our vision)
                 )
-            capacity_mah = (
-                simc.battery_capacity_mah.get(v.id, DEFAULT_BATTERY_MAH)
-                if simc
-                else DEFAULT_BATTERY_MAH
-            )
+            capacity_mah = simc.battery_capacity_mah.get(v.id, DEFAULT_BATTERY_MAH)
             # the capacity the autopilot reports is the one it simulates
             params_override["BAT1_CAPACITY" if flavour == "px4" else "BATT_CAPACITY"] = capacity_mah
-            if simc is not None:
-                params_override.update(simc.autopilot_params.get(v.id, {}))
+            params_override.update(simc.autopilot_params.get(v.id, {}))
             apc = AutopilotConfig(
                 flavour=flavour,
                 instance=i,
@@ -199,7 +191,7 @@ class SimWorld:
                 # the battery's charge at start (sim.battery_pct; default full)
                 battery=BatteryConfig(
                     capacity_mah=capacity_mah,
-                    initial_remaining=(simc.battery_pct.get(v.id, 100) if simc else 100) / 100.0,
+                    initial_remaining=simc.battery_pct.get(v.id, 100) / 100.0,
                 ),
             )
             self.autopilots.append(MockAutopilot(apc, self.world.vehicle_port(i), clock))
@@ -245,8 +237,6 @@ class SimWorld:
         self.plan_start_t = plan_start_sim_t
         self.plan_started.set()
         simc = self.mission.config.sim
-        if simc is None:
-            return
         # the physics has its own time axis (world.t); map the clock time onto it
         offset = self.world.t - self.clock.now()
         for d in simc.disturbances:
@@ -264,8 +254,7 @@ class SimWorld:
             try:
                 tg.create_task(self._physics(), name="physics")
                 tg.create_task(self.emitter.run(), name="mocap-emitter")
-                simc = self.mission.config.sim
-                for f in simc.faults if simc is not None else []:
+                for f in self.mission.config.sim.faults:
                     tg.create_task(self._fault(f), name=f"fault-{f.kind}-{f.target}")
                 self.ready.set()
                 await asyncio.Event().wait()

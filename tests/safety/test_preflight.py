@@ -4,6 +4,7 @@ precision, and the frame mistakes the attitude checks exist for (y-up, ENU/NED, 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,13 +12,13 @@ import pytest
 
 from flightapp import frames
 from flightapp.config import ConfigError, load_mission
+from flightapp.config.limits import preflight_limits
 from flightapp.config.schema import SafetyConfig
 from flightapp.core.params import SystemParams, VehicleParams
 from flightapp.flight.estimator import BodyEstimate, StateEstimate
 from flightapp.mocap.conventions import Y_UP, SourceConvention
 from flightapp.safety.preflight import (
     CheckResult,
-    PreflightLimits,
     check_attitude,
     check_battery,
     check_geometry,
@@ -30,7 +31,7 @@ from flightapp.safety.preflight import (
     mocap_attitude_ned,
 )
 
-LIM = PreflightLimits()
+LIM = preflight_limits(SafetyConfig())  # the config's defaults (docs/config.md)
 EPS = 1e-9
 IDS = ("astec", "tarot")
 # the paper's rig: astec 1.45 m cable at d = +1 m, tarot 1.2 m at d = -1 m
@@ -147,7 +148,7 @@ def test_mocap_rate_at_the_fraction_passes_and_one_frame_less_fails() -> None:
         "mocap: astec tracked at 89.0 Hz < 90.0 Hz (90% of the configured 100 Hz, 89 frames in 1 s)"
     )
     # the fraction and the window are honoured: 0.5 x 120 Hz over 2 s needs 120 frames
-    half = PreflightLimits(min_mocap_rate_fraction=0.5)
+    half = replace(LIM, min_mocap_rate_fraction=0.5)
     assert check_mocap_rate("bar", 120, 2.0, 120.0, half).passed
     assert not check_mocap_rate("bar", 119, 2.0, 120.0, half).passed
 
@@ -360,7 +361,7 @@ def test_no_attitude_from_the_autopilot_fails() -> None:
 
 
 def test_tolerances_are_configurable() -> None:
-    wide = PreflightLimits(attitude_tol_deg=20.0, heading_tol_deg=95.0)
+    wide = replace(LIM, attitude_tol_deg=20.0, heading_tol_deg=95.0)
     truth = rz(0.0)
     assert not failures(
         check_attitude("astec", mocap_attitude_ned(truth), truth @ rz(math.pi / 2), wide)
@@ -398,7 +399,7 @@ def test_thrust_headroom_at_the_configured_fraction(hover: float, passed: bool) 
     assert r.value == hover / 58.0
     assert r.message == "astec: hover needs 85% of max thrust (limit 85%)"
     tight = check_thrust_headroom(
-        "astec", 0.5 * 58.0, 58.0, PreflightLimits(max_hover_thrust_fraction=0.4)
+        "astec", 0.5 * 58.0, 58.0, replace(LIM, max_hover_thrust_fraction=0.4)
     )
     assert not tight.passed
     assert tight.message == "astec: hover needs 50% of max thrust (limit 40%)"

@@ -7,16 +7,25 @@ from dataclasses import replace
 
 import pytest
 
+from flightapp.config.limits import supervisor_limits
+from flightapp.config.safety import Geofence, SafetyConfig
 from flightapp.safety.supervisor import (
     RULES,
-    Limits,
     Observations,
     Response,
     Supervisor,
     VehicleObs,
 )
 
-LIM = Limits(geofence_min=(-3.0, -3.0, 0.0), geofence_max=(3.0, 3.0, 3.0))
+# the config's defaults, a 6 m box, and tension limits set outright (the static tensions unused)
+LIM = supervisor_limits(
+    SafetyConfig(
+        geofence=Geofence(min=(-3.0, -3.0, 0.0), max=(3.0, 3.0, 3.0)),
+        tension_min_n=1.0,
+        tension_max_n=60.0,
+    ),
+    static_tensions_n=(7.3, 7.3),
+)
 
 
 def nominal(t: float) -> Observations:

@@ -165,3 +165,16 @@ def test_sim_tables_keyed_by_vehicle_id_name_a_misspelt_id(tmp_path: Path) -> No
     sim = load_mission(write(tmp_path, doc)).config.sim
     assert sim is not None
     assert sim.battery_pct == {ids[0]: 35}
+
+
+def test_the_mission_trajectory_is_its_plan(tmp_path: Path) -> None:
+    m = load_mission(PAPER_MISSION)
+    traj, end = m.trajectory()
+    assert end == 125.0  # the land step's start
+    assert traj.at(0.0).position == (0.4, -0.5, 0.4)
+    assert traj.at(58.0).position == pytest.approx((0.9, -0.5, 0.4))  # after the 3 s min-jerk
+    doc = inline_mission_doc()
+    del doc["plan"], doc["name"]  # a bare config file: a mission without a plan
+    bare = load_mission(write(tmp_path, doc, "system.yaml"))
+    with pytest.raises(ValueError, match="the mission has no plan to fly"):
+        bare.trajectory()

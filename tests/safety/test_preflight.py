@@ -12,7 +12,7 @@ import pytest
 
 from flightapp import frames
 from flightapp.config import ConfigError, load_mission
-from flightapp.config.limits import preflight_limits
+from flightapp.config.limits import limits_from_mission, preflight_limits
 from flightapp.config.schema import SafetyConfig
 from flightapp.core.params import SystemParams, VehicleParams
 from flightapp.flight.estimator import BodyEstimate, StateEstimate
@@ -448,9 +448,11 @@ def test_the_preflight_limits_default_as_documented() -> None:
     assert (s.preflight_geometry_tol_m, s.preflight_ground_height_m) == (0.1, 0.5)
     assert (s.preflight_attitude_tol_deg, s.preflight_heading_tol_deg) == (5.0, 10.0)
     m = load_mission(HOVER, ["safety.preflight_heading_tol_deg=20.0", "safety.battery_arm_pct=60"])
-    assert m.config.safety is not None
     assert m.config.safety.preflight_heading_tol_deg == 20.0
     assert m.config.safety.battery_arm_pct == 60
+    # and preflight judges against them
+    lim = limits_from_mission(m).preflight
+    assert (lim.heading_tol_deg, lim.battery_arm_pct) == (20.0, 60)
 
 
 @pytest.mark.parametrize(

@@ -72,10 +72,6 @@ class AutopilotLink(Strict):
             )
         return self
 
-    @property
-    def signed(self) -> bool:
-        return self.signing_key_file is not None or self.signing_key_env is not None
-
     @model_validator(mode="after")
     def _url_matches_backend(self) -> AutopilotLink:
         if self.backend == "mavsdk" and not _MAVSDK_URL.match(self.url):

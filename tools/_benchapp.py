@@ -346,8 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     mission = load_mission(args.mission, args.set)
     probe: RuntimeHandle
     if args.profile in ("sections", "stages"):
-        mc = mission.config.mocap
-        stages = StageProbe(mc.rate_hz if mc is not None else 100.0)
+        stages = StageProbe(mission.config.mocap.rate_hz)
         stages.calibrate()
         gc.callbacks.append(stages.gc_callback)
         probe = stages

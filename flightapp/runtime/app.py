@@ -25,15 +25,14 @@ import logging
 import math
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from flightapp import frames
 from flightapp.clock import Clock
+from flightapp.config.limits import limits_from_mission
 from flightapp.config.loader import Mission
-from flightapp.core.model import tension_at_equilibrium
-from flightapp.core.params import BarReference
 from flightapp.flight.cycle import FlightController, VehicleLimits
 from flightapp.flight.estimator import (
     FREEZE_FRAMES_LIVE,
@@ -42,7 +41,6 @@ from flightapp.flight.estimator import (
     StateEstimate,
 )
 from flightapp.flight.profile import MotionProfile, Phase, ProfileTiming
-from flightapp.flight.trajectory import PoseTarget, ReferenceTrajectory, Transition
 from flightapp.links.base import VehicleLink
 from flightapp.log.flightlog import FlightLogWriter
 from flightapp.mavlink.modes import Flavour
@@ -57,7 +55,7 @@ from flightapp.runtime.probe import NULL_PROBE, Probe
 from flightapp.runtime.sequencer import SequencedVehicle, Sequencer, SequencerOptions
 from flightapp.runtime.snapshot import FlightSnapshot
 from flightapp.runtime.supervision import Geometry, SupervisorFeed, observe
-from flightapp.safety.supervisor import Limits, Observations, Supervisor
+from flightapp.safety.supervisor import Observations, Supervisor
 
 __all__ = [
     "FlightOver",
@@ -65,7 +63,6 @@ __all__ = [
     "RuntimeOptions",
     "_control_record",
     "default_log_path",
-    "plan_trajectory",
 ]
 
 log = logging.getLogger(__name__)
@@ -89,55 +86,6 @@ class RuntimeOptions:
     confirm_via_inbox: bool = (
         False  # take-off confirmed by a CONFIRM command (dashboard), not stdin
     )
-
-
-def plan_trajectory(mission: Mission) -> tuple[ReferenceTrajectory, float]:
-    """The mission's plan as a reference trajectory on the plan's clock, and the plan's end time."""
-    plan = mission.plan
-    if plan is None:
-        raise ValueError(f"{mission.path}: the mission has no plan to fly")
-    steps = plan.timeline()
-    targets: list[PoseTarget] = []
-    end = 0.0
-    initial: BarReference | None = None
-    for st in steps:
-        if st.kind == "land":
-            end = st.start
-            break
-        ref = BarReference(tuple(st.target), math.radians(st.yaw_deg))  # type: ignore[arg-type]
-        if initial is None:
-            initial = ref
-        trans = Transition.MINJERK if st.transition == "minjerk" else Transition.STEP
-        label = f"{st.kind} ({ref.position[0]:.2f}, {ref.position[1]:.2f}, {ref.position[2]:.2f}) m, {st.yaw_deg:.0f} deg"
-        targets.append(
-            PoseTarget(st.start, ref.position, ref.yaw, trans, st.transition_time, label)
-        )
-        end = st.end if st.end is not None else st.start + st.transition_time
-    if initial is None:
-        raise ValueError(f"{mission.path}: the plan has no pose")
-    return ReferenceTrajectory(initial, targets), end
-
-
-def _supervisor_limits(mission: Mission, tension_limits: tuple[float, float]) -> Limits:
-    safety_cfg = mission.config.safety
-    fence = safety_cfg.geofence if safety_cfg is not None else None
-    lim = Limits(
-        tension_min_n=tension_limits[0],
-        tension_max_n=tension_limits[1],
-        geofence_min=(fence.min[0], fence.min[1], fence.min[2]) if fence is not None else None,
-        geofence_max=(fence.max[0], fence.max[1], fence.max[2]) if fence is not None else None,
-    )
-    if safety_cfg is not None:
-        lim = replace(
-            lim,
-            max_bar_tilt_deg=safety_cfg.max_bar_tilt_deg,
-            max_position_error_m=safety_cfg.max_position_error_m,
-            land_position_error_m=safety_cfg.land_position_error_m,
-            mocap_lost_s=safety_cfg.mocap_lost_s,
-            link_lost_s=safety_cfg.link_lost_s,
-            battery_land_pct=safety_cfg.battery_land_pct,
-        )
-    return lim
 
 
 class FlightRuntime:
@@ -168,17 +116,16 @@ class FlightRuntime:
         )
         self.params = mission.system_params()
         self.ctrl_cfg = mission.controller_config()
-        safety = mission.config.safety
-        max_tilt = math.radians(safety.max_tilt_deg if safety is not None else 35.0)
+        max_tilt = math.radians(mission.config.safety.max_tilt_deg)
         tms = mission.thrust_models()
         self.limits = (VehicleLimits(tms[0], max_tilt), VehicleLimits(tms[1], max_tilt))
-        rate = mission.config.mocap.rate_hz if mission.config.mocap is not None else 100.0
+        rate = mission.config.mocap.rate_hz
         self.mocap_rate = rate
         self.estimator = MocapEstimator(
             rate_hz=rate, gate=MocapGate(freeze_frames=FREEZE_FRAMES_LIVE)
         )
         self.controller = FlightController(self.ctrl_cfg, self.limits)
-        traj, end = plan_trajectory(mission)
+        traj, end = mission.trajectory()
         self.profile = MotionProfile(self.params, traj, end, timing or ProfileTiming())
         self.stats = FlightStats()
         self.events: list[FlightEvent] = []
@@ -187,15 +134,9 @@ class FlightRuntime:
         self.log_dropped = 0
         self.control_server: Any = None  # flightapp.runtime.ipc.ControlServer while serving
         self._write_in_flight: asyncio.Future[None] | None = None
-        T = tension_at_equilibrium(self.params)
-        safety_cfg = mission.config.safety
-        lo = getattr(safety_cfg, "tension_min_n", None) if safety_cfg is not None else None
-        hi = getattr(safety_cfg, "tension_max_n", None) if safety_cfg is not None else None
-        self.tension_limits = (
-            float(lo) if lo is not None else 0.3 * min(T),
-            float(hi) if hi is not None else 2.5 * max(T),
-        )
-        self.supervisor = Supervisor(_supervisor_limits(mission, self.tension_limits))
+        lim = limits_from_mission(mission).supervisor
+        self.tension_limits = (lim.tension_min_n, lim.tension_max_n)
+        self.supervisor = Supervisor(lim)
 
         # -- who talks to whom ----------------------------------------------------------------
         links2 = (self.vehicles[0].link, self.vehicles[1].link)

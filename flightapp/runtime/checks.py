@@ -13,8 +13,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from flightapp.clock import Clock
+from flightapp.config.limits import limits_from_mission
 from flightapp.config.loader import Mission
-from flightapp.config.schema import SafetyConfig
 from flightapp.core.analysis import analyze
 from flightapp.core.model import tension_at_equilibrium
 from flightapp.flight.cycle import VehicleLimits
@@ -32,20 +32,6 @@ MOCAP_RATE_WINDOW_S = 1.0  # preflight measures each body's mocap rate over this
 class PreflightOutcome:
     failures: list[str]
     yaw_offsets: tuple[float, float]  # autopilot heading - mocap heading [rad], per vehicle
-
-
-def preflight_limits(mission: Mission) -> preflight.PreflightLimits:
-    s = mission.config.safety or SafetyConfig()
-    return preflight.PreflightLimits(
-        max_heartbeat_age_s=s.link_lost_s,
-        min_mocap_rate_fraction=s.min_mocap_rate_fraction,
-        geometry_tol_m=s.preflight_geometry_tol_m,
-        ground_height_m=s.preflight_ground_height_m,
-        attitude_tol_deg=s.preflight_attitude_tol_deg,
-        heading_tol_deg=s.preflight_heading_tol_deg,
-        battery_arm_pct=s.battery_arm_pct,
-        max_hover_thrust_fraction=s.max_hover_thrust_fraction,
-    )
 
 
 class Preflight:
@@ -92,7 +78,7 @@ class Preflight:
             )
             return PreflightOutcome(fails, none)
         # the pure checks (flightapp/safety/preflight.py): each result has its value and limit
-        lim = preflight_limits(self.mission)
+        lim = limits_from_mission(self.mission).preflight
         results = await self._mocap_rate_checks(lim)
         est = self.latest_estimate()
         if est is None or not est.valid:  # lost during the rate window
@@ -172,8 +158,7 @@ class Preflight:
 
     async def _check_params(self, v: SequencedVehicle) -> list[str]:
         """The autopilot's safety-relevant parameters, read back and judged (docs/field-kit.md)."""
-        safety = self.mission.config.safety
-        max_loss = safety.max_setpoint_loss_s if safety is not None else 1.0
+        max_loss = self.mission.config.safety.max_setpoint_loss_s
         ctx = autopilot_params.ParamContext(max_loss, v.link.settings.own_system)
         fails: list[str] = []
         for rule in autopilot_params.rules(v.flavour):

@@ -18,7 +18,6 @@ from flightapp.flight.estimator import MocapEstimator, Pose, StateEstimate
 from flightapp.flight.profile import MotionProfile, Phase, ProfileTiming
 from flightapp.links.base import AutopilotStatus
 from flightapp.mocap.receiver import BodyMap, MocapObservation, MocapReceiver
-from flightapp.runtime.app import plan_trajectory
 from flightapp.runtime.control import ControlLoop, CycleResult
 from flightapp.runtime.events import FlightStats
 from flightapp.runtime.sequencer import FlightState
@@ -44,7 +43,7 @@ class Rig:
         tms = m.thrust_models()
         limits = (VehicleLimits(tms[0]), VehicleLimits(tms[1]))
         self.params = m.system_params()
-        traj, end = plan_trajectory(m)
+        traj, end = m.trajectory()
         self.profile = MotionProfile(self.params, traj, end, ProfileTiming())
         self.links = (SendLink(), SendLink())
         self.estimator = MocapEstimator(250.0)

@@ -44,7 +44,9 @@ from typing import IO, Any
 
 import numpy as np
 
-from flightapp.log.flightlog import read_log
+from flightapp.flight.profile import Phase
+from flightapp.log.flightlog import read_channel
+from flightapp.log.records import CONTROL
 
 ROOT = Path(__file__).resolve().parent.parent
 TOOLS = ROOT / "tools"
@@ -250,7 +252,7 @@ def analyse_app(
 ) -> RunStats:
     frame_t = np.asarray(probe["frames"])  # index k-1: frame k
     sp = [np.asarray(probe["setpoints"][0]), np.asarray(probe["setpoints"][1])]
-    recs = [r.data for r in read_log(log_path, {"/control"})]
+    recs = [r for _, r in read_channel(log_path, CONTROL)]
     if not recs:
         raise RuntimeError(f"{label}: no /control record in the flight log")
     notes = []
@@ -259,9 +261,9 @@ def analyse_app(
         notes.append(
             f"count mismatch: {len(recs)} /control records, setpoints {sp[0].size}/{sp[1].size}"
         )
-    frames = np.array([int(r["frame"]) for r in recs[:n]])
-    flying = np.array([r["phase"] != "ground" for r in recs[:n]])
-    app_lat = np.array([float(r["latency_s"]) for r in recs[:n]])
+    frames = np.array([r.frame for r in recs[:n]])
+    flying = np.array([r.phase is not Phase.GROUND for r in recs[:n]])
+    app_lat = np.array([r.latency_s for r in recs[:n]], dtype=float)  # None (not finite) -> NaN
     done = np.maximum(sp[0][:n], sp[1][:n])
     sent = frame_t[frames - 1]
     idx = np.flatnonzero(flying)
@@ -272,7 +274,7 @@ def analyse_app(
     lat = (done[win] - sent[win]) * 1e6
     # alignment check: record j's own clock stamp vs the arrival of setpoint pair j must keep a
     # constant offset (clock offset + latency); lost records mid-log would shift it by periods
-    t_rec = np.array([float(r["t"]) for r in recs[:n]])
+    t_rec = np.array([r.t for r in recs[:n]])
     off = done[win] - t_rec[win]
     k = max(1, win.size // 10)
     drift = abs(float(np.median(off[-k:]) - np.median(off[:k])))

@@ -16,12 +16,14 @@ import re
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from flightapp.core.params import SystemParams
-from flightapp.log.flightlog import read_log
+from flightapp.flight.profile import Phase
+from flightapp.log.flightlog import read_channel
+from flightapp.log.records import CONTROL, V3, ControlRecord
 
 G = 9.80665
 
@@ -51,48 +53,50 @@ MIN_THROTTLE_SPREAD = 0.25
 ACC_BASELINE_S = 0.25  # accelerations from velocities this far apart (one cycle is too noisy)
 
 
-def _windows(params: SystemParams, log: Path) -> list[list[tuple[str, float, float]]]:
+def _vec(v: V3) -> NDArray[np.floating]:
+    return np.asarray(v, dtype=float)  # a null (not finite when written) as NaN
+
+
+def _windows(params: SystemParams, log: Path) -> list[list[tuple[Phase, float, float]]]:
     """Per vehicle: (phase, throttle, force) samples in steady flight."""
-    out: list[list[tuple[str, float, float]]] = [[], []]
-    recent: deque[dict[str, Any]] = deque()
+    out: list[list[tuple[Phase, float, float]]] = [[], []]
+    recent: deque[ControlRecord] = deque()
     d1, d2 = params.d1, params.d2
     static = (params.m * params.g * d2 / (d2 - d1), params.m * params.g * d1 / (d1 - d2))
-    for rec in read_log(log, topics={"/control"}):
-        d = rec.data
-        if "u" not in d or d["phase"] not in ("takeoff", "plan"):
+    for _t, d in read_channel(log, CONTROL):
+        if d.u is None or d.phase not in (Phase.TAKEOFF, Phase.PLAN):
             recent.clear()
             continue
-        t = float(d["t"])
+        t = d.t
         recent.append(d)
-        while len(recent) > 1 and t - float(recent[1]["t"]) >= ACC_BASELINE_S:
+        while len(recent) > 1 and t - recent[1].t >= ACC_BASELINE_S:
             recent.popleft()
         old = recent[0]
-        dt = t - float(old["t"])
+        dt = t - old.t
         if dt < 0.8 * ACC_BASELINE_S:
             continue
         for i in (0, 1):
-            v = np.asarray(d["vehicles"][i]["v"], dtype=float)
-            acc = (v - np.asarray(old["vehicles"][i]["v"], dtype=float)) / dt
+            v = _vec(d.vehicles[i].v)
+            acc = (v - _vec(old.vehicles[i].v)) / dt
+            p = _vec(d.vehicles[i].p)
+            thrust = d.setpoints[i].thrust
+            if thrust is None or not (np.isfinite(acc).all() and np.isfinite(p).all()):
+                continue  # a value that was not finite: no sample
             if abs(v[2]) > 0.05 or float(np.linalg.norm(acc)) > 0.3:
                 continue
             m = params.vehicles[i].mass
             f = m * (acc + np.array([0.0, 0.0, G]))
-            if d["phase"] == "plan":  # the cable pulls the vehicle towards the bar with T_i
-                p = np.asarray(d["vehicles"][i]["p"], dtype=float)
-                q = p - (
-                    np.asarray(d["bar"]["p"], dtype=float)
-                    + params.vehicles[i].d * np.asarray(d["bar"]["n"], dtype=float)
-                )
+            if d.phase is Phase.PLAN:  # the cable pulls the vehicle towards the bar with T_i
+                q = p - (_vec(d.bar.p) + params.vehicles[i].d * _vec(d.bar.n))
                 # the static split of the bar's weight (eq. 11), not the paper's tension formula: that
                 # one uses the commanded forces, which are wrong exactly when the thrust model is
-                if float(np.linalg.norm(np.asarray(d["bar"]["v"], dtype=float))) > 0.05:
+                bar_speed = float(np.linalg.norm(_vec(d.bar.v)))
+                if not bar_speed <= 0.05 or not np.isfinite(q).all():
                     continue
                 f = f + static[i] * q / float(np.linalg.norm(q))
-            elif float(d["vehicles"][i]["p"][2]) < 0.5 * params.vehicles[i].cable_length:
+            elif p[2] < 0.5 * params.vehicles[i].cable_length:
                 continue  # take-off: only the hover at its top counts (on the ground, the ground pushes)
-            out[i].append(
-                (d["phase"], float(d["setpoints"][i]["thrust"]), float(np.linalg.norm(f)))
-            )
+            out[i].append((d.phase, thrust, float(np.linalg.norm(f))))
     return out
 
 
@@ -108,13 +112,13 @@ def calibrate(
                 f"{log}: {vehicle_ids[i]}: only {len(s)} steady samples; fly a hover mission (take-off, plan, land)"
             )
         pts = []
-        for phase in ("takeoff", "plan"):
-            sel = [(t, f) for ph, t, f in s if ph == phase]
+        for phase in (Phase.TAKEOFF, Phase.PLAN):
+            sel = [(t, f) for ph, t, f in s if ph is phase]
             if len(sel) >= 10:
                 arr = np.array(sel)
                 pts.append(
                     OperatingPoint(
-                        phase, float(arr[:, 0].mean()), float(arr[:, 1].mean()), len(sel)
+                        phase.value, float(arr[:, 0].mean()), float(arr[:, 1].mean()), len(sel)
                     )
                 )
         t = np.array([x[1] for x in s])

@@ -1,19 +1,23 @@
-"""The flight log: one MCAP file per flight, JSON-encoded messages with a JSON Schema per channel.
+"""The flight log: one MCAP file per flight, JSON-encoded messages, a JSON Schema per channel
+(docs/flight-log.md).
 
 Written incrementally: chunks are flushed at least every `flush_interval` seconds of log time, so a
 crash loses at most that much (default 0.5 s). A truncated file (the process killed mid-write) is still
 readable up to its last complete chunk by `read_log`.
 
-Channels used by the runtime (see docs/flight-log.md):
-- /control   one message per control cycle
-- /mocap     raw mocap frames as received
-- /event     phase changes, supervisor decisions, operator commands
-- /summary   the flight summary, once at the end
+Channels written by the runtime, each with its typed record (flightapp.log.records):
+- /flight      FlightRecord, once at the start (vehicle ids, backends, limits: what a replay needs)
+- /control     ControlRecord, one per control cycle
+- /event       EventRecord: phase changes, supervisor decisions, operator commands
+- /mocap/gate  GateRecord, once at the end: the mocap gate's rejections per body and reason
+- /summary     SummaryRecord, once at the end: the flight summary
+
+Logs of schema version 1 (one open schema for every channel) are read; newer versions than this
+code knows are refused with LogVersionError.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, fields, is_dataclass
@@ -21,13 +25,41 @@ from enum import Enum
 from pathlib import Path
 from typing import IO, Any
 
+import msgspec
 import numpy as np
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader
+from mcap.records import Channel as McapChannel
+from mcap.records import Header, Message
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-SCHEMA_VERSION = 1
-_OPEN_SCHEMA = json.dumps({"type": "object"}).encode()
+from flightapp.log.records import (
+    CHANNELS,
+    GATE,
+    READABLE_VERSIONS,
+    SCHEMA_VERSION,
+    Channel,
+    GateRecord,
+    R,
+    Record,
+    encode_record,
+    json_schema_bytes,
+)
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "FlightLogWriter",
+    "LogFormatError",
+    "LogRecord",
+    "LogVersionError",
+    "TlogWriter",
+    "mission_name",
+    "read_channel",
+    "read_log",
+    "to_jsonable",
+]
+
+LIBRARY_PREFIX = "flightapp-log/"
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -68,27 +100,10 @@ def _to_jsonable_general(obj: Any) -> Any:
     return obj
 
 
-class JsonBytes(bytes):
-    """A payload already encoded as the log's JSON (`encode_plain`): written as it is."""
-
-
-def encode_plain(payload: Any) -> JsonBytes:
-    """`payload` as the JSON FlightLogWriter.write would store, for a payload built of plain types
-    (dict with str keys, list, tuple, str, int, float, bool, None; float subclasses such as
-    numpy.float64 are fine): json.dumps without the to_jsonable pass. Anything else, and non-finite
-    floats (null in the log), goes through to_jsonable: the bytes are the same either way."""
-    try:
-        data = _dumps(payload, separators=(",", ":"), allow_nan=False)
-    except (TypeError, ValueError):
-        data = _dumps(to_jsonable(payload), separators=(",", ":"), allow_nan=False)
-    return JsonBytes(data.encode())
-
-
-_dumps = json.dumps
-
-
 class FlightLogWriter:
-    """Synchronous writer; the runtime calls it from one task (off the control loop's hot path)."""
+    """Synchronous writer; the runtime calls it from one task (off the control loop's hot path).
+
+    Each topic of CHANNELS gets its channel and its record's JSON Schema when first written."""
 
     def __init__(
         self, path: Path, metadata: dict[str, str] | None = None, flush_interval: float = 0.5
@@ -97,9 +112,8 @@ class FlightLogWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         self._w = Writer(self._fh, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
-        self._w.start(profile="", library=f"flightapp-log/{SCHEMA_VERSION}")
-        self._channels: dict[str, int] = {}
-        self._schema = self._w.register_schema("flightapp.Record", "jsonschema", _OPEN_SCHEMA)
+        self._w.start(profile="", library=f"{LIBRARY_PREFIX}{SCHEMA_VERSION}")
+        self._channels: dict[str, tuple[int, type[Any]]] = {}
         self._flush_interval = flush_interval
         self._last_flush_t: float | None = None
         self._seq = 0
@@ -110,26 +124,38 @@ class FlightLogWriter:
         )
 
     # the runtime encodes its per-cycle records itself (on its loop, after the setpoints went out)
-    encode = staticmethod(encode_plain)
+    encode = staticmethod(encode_record)
 
-    def _channel(self, topic: str) -> int:
+    def _channel(self, topic: str) -> tuple[int, type[Any]]:
         ch = self._channels.get(topic)
         if ch is None:
-            ch = self._w.register_channel(topic, "json", self._schema)
+            spec = CHANNELS.get(topic)
+            if spec is None:
+                raise ValueError(
+                    f"{topic!r} is not a flight-log channel (known: {sorted(CHANNELS)})"
+                )
+            schema = self._w.register_schema(
+                spec.schema_name, "jsonschema", json_schema_bytes(spec)
+            )
+            ch = (self._w.register_channel(topic, "json", schema), spec.type)
             self._channels[topic] = ch
         return ch
 
-    def write(self, topic: str, t: float, payload: Any) -> None:
-        """Append one message at log time t (seconds on the flight's clock)."""
+    def write(self, topic: str, t: float, record: Record | bytes) -> None:
+        """Append one message at log time t (seconds on the flight's clock): a record of the topic's
+        type, or its bytes from `encode` (the /control records, encoded on the control loop)."""
         if self._closed:
             raise RuntimeError("flight log is closed")
-        if type(payload) is JsonBytes:
-            data: bytes = payload
+        channel_id, rtype = self._channel(topic)
+        if type(record) is bytes:
+            data = record
+        elif type(record) is rtype:
+            data = encode_record(record)  # type: ignore[arg-type]
         else:
-            data = json.dumps(to_jsonable(payload), separators=(",", ":"), allow_nan=False).encode()
+            raise TypeError(f"{topic} takes a {rtype.__name__}, not a {type(record).__name__}")
         t_ns = max(0, round(t * 1e9))
         self._w.add_message(
-            self._channel(topic), log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq
+            channel_id, log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq
         )
         self._seq += 1
         self.count += 1
@@ -151,25 +177,105 @@ class FlightLogWriter:
         self._fh.close()
 
 
+class LogFormatError(ValueError):
+    """The file is not a flight log this code can read (not MCAP, not flightapp's, a bad record)."""
+
+
+class LogVersionError(LogFormatError):
+    """A flight log of a schema version this code does not read."""
+
+
 @dataclass(frozen=True, slots=True)
 class LogRecord:
     topic: str
-    t: float
-    data: Any
+    t: float  # log time: seconds on the flight's clock
+    data: Record
+
+
+def _schema_version(path: Path, header: object) -> int:
+    lib = header.library if isinstance(header, Header) else None
+    if lib is None or not lib.startswith(LIBRARY_PREFIX):
+        raise LogFormatError(f"{path}: not a flightapp flight log (MCAP library {lib!r})")
+    tail = lib.removeprefix(LIBRARY_PREFIX)
+    if not tail.isdigit() or int(tail) not in READABLE_VERSIONS:
+        raise LogVersionError(
+            f"{path}: flight-log schema version {tail}; this flightapp reads versions "
+            f"{', '.join(map(str, READABLE_VERSIONS))} (a log from a newer flightapp?)"
+        )
+    return int(tail)
+
+
+def _messages(path: Path) -> Iterator[tuple[int, str, int, bytes]]:
+    """(schema version, topic, log time [ns], data) of every message, in file order; stops quietly
+    at a truncated tail (a crashed writer never wrote the rest, nor a footer or summary)."""
+    with open(path, "rb") as fh:
+        records = StreamReader(fh).records
+        try:
+            version = _schema_version(path, next(records))
+        except (McapError, EOFError, OSError, StopIteration) as e:
+            raise LogFormatError(f"{path}: not an MCAP file ({e or 'empty'})") from None
+        topics: dict[int, str] = {}
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                return
+            except (McapError, EOFError, ValueError, OSError):
+                return
+            if isinstance(rec, McapChannel):
+                topics[rec.id] = rec.topic
+            elif isinstance(rec, Message):
+                yield version, topics[rec.channel_id], rec.log_time, rec.data
+
+
+def mission_name(path: Path) -> str | None:
+    """The mission named in the log's metadata; None when there is none or the file is truncated
+    (its summary section, which indexes the metadata, was never written)."""
+    try:
+        from mcap.reader import make_reader
+
+        with open(path, "rb") as fh:
+            for md in make_reader(fh).iter_metadata():
+                if md.name == "flightapp" and "mission" in md.metadata:
+                    return str(md.metadata["mission"])
+    except Exception:  # (mcap raises assorted errors on a file without a summary)
+        return None
+    return None
+
+
+def _decode_v1_gate(data: bytes) -> GateRecord:
+    # v1: {body: {reason: n, ..., "reacquired": n}}
+    return GateRecord.of_counts(msgspec.json.decode(data, type=dict[str, dict[str, int]]))
 
 
 def read_log(path: Path, topics: set[str] | None = None) -> Iterator[LogRecord]:
-    """All messages in log order; stops quietly at a truncated tail (a crashed writer)."""
-    with open(path, "rb") as fh:
-        # Sequential reading needs no footer or summary, which a crashed writer never wrote.
-        reader = NonSeekingReader(fh)
+    """Every record of the log's known channels (CHANNELS; others are left out), decoded to its
+    type, in log order. Raises LogFormatError naming the file, the channel, the log time and the
+    field of a record that does not decode; LogVersionError for a version it does not read."""
+    path = Path(path)
+    decoders = {topic: ch.decoder() for topic, ch in CHANNELS.items()}
+    for version, topic, t_ns, data in _messages(path):
+        if topics is not None and topic not in topics:
+            continue
+        dec = decoders.get(topic)
+        if dec is None:
+            continue
         try:
-            for _schema, channel, message in reader.iter_messages(
-                topics=list(topics) if topics else None, log_time_order=False
-            ):
-                yield LogRecord(channel.topic, message.log_time / 1e9, json.loads(message.data))
-        except (McapError, EOFError, ValueError, OSError):
-            return
+            rec = (
+                _decode_v1_gate(data) if version == 1 and topic == GATE.topic else dec.decode(data)
+            )
+        except msgspec.DecodeError as e:
+            raise LogFormatError(
+                f"{path}: {topic} record at t={t_ns / 1e9:.3f} s (schema v{version}): {e}"
+            ) from None
+        yield LogRecord(topic, t_ns / 1e9, rec)
+
+
+def read_channel(path: Path, channel: Channel[R]) -> Iterator[tuple[float, R]]:
+    """(log time, record) of one channel, typed."""
+    for rec in read_log(path, {channel.topic}):
+        assert isinstance(rec.data, channel.type)
+        yield rec.t, rec.data
 
 
 class TlogWriter:

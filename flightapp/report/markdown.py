@@ -6,27 +6,15 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
-from flightapp.log.flightlog import read_log
-
-
-def _mission_name(path: Path) -> str | None:
-    try:
-        from mcap.reader import make_reader
-
-        with open(path, "rb") as fh:
-            for md in make_reader(fh).iter_metadata():
-                if md.name == "flightapp":
-                    return md.metadata.get("mission")
-    except Exception:  # truncated log (a crashed writer): no summary section to read
-        return None
-    return None
+from flightapp.log.flightlog import mission_name, read_log
+from flightapp.log.records import EventRecord, SummaryRecord
 
 
-def _f(x: Any, spec: str, unit: str = "", scale: float = 1.0) -> str:
-    if x is None or not isinstance(x, int | float) or not math.isfinite(x):
+def _f(x: float | None, spec: str, unit: str = "", scale: float = 1.0) -> str:
+    if x is None or not math.isfinite(x):
         return "—"
     return f"{scale * x:{spec}}{(' ' + unit) if unit else ''}"
 
@@ -37,8 +25,8 @@ def _cell(text: str) -> str:
 
 def render_report(
     log_path: Path,
-    summary: dict[str, Any] | None,
-    events: list[dict[str, Any]],
+    summary: SummaryRecord | None,
+    events: Sequence[EventRecord],
     figure: str | None,
     figure_error: str | None = None,
     mission: str | None = None,
@@ -52,25 +40,24 @@ def render_report(
             "",
         ]
     else:
-        if summary.get("completed"):
+        if summary.completed:
             outcome = "**COMPLETED**"
-        elif summary.get("aborted"):
-            outcome = f"**ABORTED**: {summary.get('abort_reason')}"
+        elif summary.aborted:
+            outcome = f"**ABORTED**: {summary.abort_reason}"
         else:
-            outcome = f"**NOT COMPLETED**: {summary.get('abort_reason')}"
+            outcome = f"**NOT COMPLETED**: {summary.abort_reason}"
         lines += [
             "| figure | value |",
             "|---|---|",
             f"| outcome | {_cell(outcome)} |",
-            f"| duration | {_f(summary.get('duration_s'), '.1f', 's')} |",
+            f"| duration | {_f(summary.duration_s, '.1f', 's')} |",
             f"| bar position error, RMS over the plan | "
-            f"{_f(summary.get('bar_pos_err_rms_m'), '.2f', 'cm', 100.0)} |",
+            f"{_f(summary.bar_pos_err_rms_m, '.2f', 'cm', 100.0)} |",
             f"| bar position error, final | "
-            f"{_f(summary.get('bar_pos_err_final_m'), '.2f', 'cm', 100.0)} |",
-            f"| bar yaw error, final | {_f(summary.get('bar_yaw_err_final_deg'), '.2f', 'deg')} |",
+            f"{_f(summary.bar_pos_err_final_m, '.2f', 'cm', 100.0)} |",
+            f"| bar yaw error, final | {_f(summary.bar_yaw_err_final_deg, '.2f', 'deg')} |",
         ]
-        tmin = summary.get("tension_min_N") or {}
-        tmax = summary.get("tension_max_N") or {}
+        tmin, tmax = summary.tension_min_N, summary.tension_max_N
         for vid in tmin:
             lines.append(
                 f"| tension {_cell(str(vid))}, min / max over the plan | "
@@ -83,10 +70,7 @@ def render_report(
     else:
         lines += ["| t [s] | kind | event |", "|---:|---|---|"]
         for e in events:
-            lines.append(
-                f"| {_f(e.get('t'), '.2f')} | {_cell(str(e.get('kind', '')))} | "
-                f"{_cell(str(e.get('text', '')))} |"
-            )
+            lines.append(f"| {_f(e.t, '.2f')} | {_cell(e.kind.value)} | {_cell(e.text)} |")
         lines.append("")
     lines += ["## Fig. 5", ""]
     if figure is not None:
@@ -104,17 +88,17 @@ def render_report(
 
 def write_report(log_path: Path, out: Path) -> Path:
     """Write the report to `out` and the figure to `out` with .png; returns `out`."""
-    summary: dict[str, Any] | None = None
-    events: list[dict[str, Any]] = []
+    summary: SummaryRecord | None = None
+    events: list[EventRecord] = []
     n = 0
     for rec in read_log(log_path, topics={"/summary", "/event"}):
         n += 1
-        if rec.topic == "/summary":
+        if isinstance(rec.data, SummaryRecord):
             summary = rec.data
-        else:
+        elif isinstance(rec.data, EventRecord):
             events.append(rec.data)
-    if summary is not None and len(summary.get("events") or []) > len(events):
-        events = list(summary["events"])  # complete, where the log's last /event records are not
+    if summary is not None and len(summary.events) > len(events):
+        events = list(summary.events)  # complete, where the log's last /event records are not
     if n == 0:
         raise ValueError(f"{log_path}: no /event or /summary records (is it a flightapp log?)")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -128,6 +112,6 @@ def write_report(log_path: Path, out: Path) -> Path:
         figure = os.path.relpath(fig_path, out.parent)
     except ValueError as e:  # no control cycles: the flight never armed
         figure_error = str(e)
-    text = render_report(log_path, summary, events, figure, figure_error, _mission_name(log_path))
+    text = render_report(log_path, summary, events, figure, figure_error, mission_name(log_path))
     out.write_text(text + "\n")
     return out

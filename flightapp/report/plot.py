@@ -10,59 +10,63 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from flightapp.flight.profile import AIRBORNE_WITH_BAR, Phase
 from flightapp.log.flightlog import read_log
+from flightapp.log.records import V3, ControlRecord, EventRecord, F, FlightRecord, SummaryRecord
+
+_NAN3 = (math.nan, math.nan, math.nan)
 
 
 @dataclass(slots=True)
 class FlightSeries:
+    """The control cycles of a log as columns (None, a value not finite when written, as NaN)."""
+
     t: list[float] = field(default_factory=list)
-    phase: list[str] = field(default_factory=list)
-    bar_p: list[list[float]] = field(default_factory=list)
-    ref_p: list[list[float]] = field(default_factory=list)
-    ref_yaw: list[float] = field(default_factory=list)
-    n: list[list[float]] = field(default_factory=list)
-    veh_p: tuple[list[list[float]], list[list[float]]] = field(default_factory=lambda: ([], []))
-    u: list[list[float]] = field(default_factory=list)
-    xi: list[list[float]] = field(default_factory=list)
-    tensions: list[list[float]] = field(default_factory=list)
-    events: list[dict[str, Any]] = field(default_factory=list)
+    phase: list[Phase] = field(default_factory=list)
+    bar_p: list[V3] = field(default_factory=list)
+    ref_p: list[V3] = field(default_factory=list)
+    ref_yaw: list[F] = field(default_factory=list)
+    n: list[V3] = field(default_factory=list)
+    veh_p: tuple[list[V3], list[V3]] = field(default_factory=lambda: ([], []))
+    u: list[tuple[F, ...]] = field(default_factory=list)
+    xi: list[tuple[F, F]] = field(default_factory=list)
+    tensions: list[tuple[F, F]] = field(default_factory=list)
+    events: list[EventRecord] = field(default_factory=list)
     vehicle_ids: tuple[str, str] = ("vehicle 1", "vehicle 2")
 
     def arr(self, name: str) -> NDArray[np.floating]:
-        return np.asarray(getattr(self, name), dtype=float)
+        return np.asarray(getattr(self, name), dtype=float)  # None -> NaN
 
 
 def load_series(path: Path) -> FlightSeries:
     s = FlightSeries()
-    nan3 = [math.nan] * 3
+    ids: tuple[str, ...] = ()
     for rec in read_log(path):
-        if rec.topic == "/event":
-            s.events.append(rec.data)
-            continue
-        if rec.topic == "/summary":
-            ids = list(rec.data.get("tension_min_N", {}).keys())
-            if len(ids) == 2:
-                s.vehicle_ids = (ids[0], ids[1])
-            continue
-        if rec.topic != "/control" or "u" not in rec.data:
-            continue
         d = rec.data
-        s.t.append(float(d["t"]))
-        s.phase.append(str(d["phase"]))
-        s.bar_p.append(d["bar"]["p"])
-        s.n.append(d["bar"]["n"])
-        s.ref_p.append(d.get("ref", {}).get("p", nan3))
-        s.ref_yaw.append(d.get("ref", {}).get("yaw", math.nan))
-        for i in (0, 1):
-            s.veh_p[i].append(d["vehicles"][i]["p"])
-        s.u.append(d["u"])
-        s.xi.append(d["xi"])
-        s.tensions.append(d["tensions"])
+        if isinstance(d, EventRecord):
+            s.events.append(d)
+        elif isinstance(d, FlightRecord) or (isinstance(d, SummaryRecord) and not ids):
+            ids = d.vehicle_ids
+        elif isinstance(d, ControlRecord):
+            if d.u is None or d.xi is None or d.tensions is None:
+                continue  # on the ground: no control law ran
+            s.t.append(d.t)
+            s.phase.append(d.phase)
+            s.bar_p.append(d.bar.p)
+            s.n.append(d.bar.n)
+            s.ref_p.append(_NAN3 if d.ref is None else d.ref.p)
+            s.ref_yaw.append(math.nan if d.ref is None else d.ref.yaw)
+            for i in (0, 1):
+                s.veh_p[i].append(d.vehicles[i].p)
+            s.u.append(d.u)
+            s.xi.append(d.xi)
+            s.tensions.append(d.tensions)
+    if len(ids) == 2:
+        s.vehicle_ids = (ids[0], ids[1])
     if not s.t:
         raise ValueError(f"{path}: no control cycles in this log (was the flight armed?)")
     return s
@@ -105,7 +109,7 @@ def plot_flight(path: Path, out: Path) -> Path:
         ax[6].plot(t, xi[:, i], label=f"xi{i + 1} ({s.vehicle_ids[i]})")
     ax[6].set_title("(g) integral terms xi [m s]")
     T = s.arr("tensions")
-    airborne = np.array([p in ("ascend", "plan", "lower") for p in s.phase])
+    airborne = np.array([p in AIRBORNE_WITH_BAR for p in s.phase])
     for i in (0, 1):
         ax[7].plot(t, np.where(airborne, T[:, i], np.nan), label=f"T{i + 1} ({s.vehicle_ids[i]})")
     ax[7].set_title("estimated cable tensions [N] (bar airborne)")

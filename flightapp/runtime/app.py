@@ -47,6 +47,13 @@ from flightapp.flight.setpoints import AttitudeThrustSetpoint, force_to_setpoint
 from flightapp.flight.trajectory import PoseTarget, ReferenceTrajectory, Transition
 from flightapp.links.base import AutopilotStatus, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter
+from flightapp.log.records import (
+    FlightRecord,
+    GateRecord,
+    control_record,
+    event_record,
+    summary_record,
+)
 from flightapp.mavlink.modes import Flavour, ModeIntent
 from flightapp.mocap.receiver import MocapObservation, MocapReceiver, find_body
 from flightapp.mocap.wire import MocapFrame
@@ -237,7 +244,7 @@ class FlightRuntime:
         (log.warning if kind is EventKind.FAULT else log.info)(
             "[%7.2f] %s: %s", ev.t, kind.value, text
         )
-        self.record("/event", ev.as_json())
+        self.record("/event", event_record(ev))
 
     def record(self, topic: str, payload: Any) -> None:
         if self.log is None:
@@ -249,19 +256,21 @@ class FlightRuntime:
 
     # -- the program --------------------------------------------------------------------------
     async def run(self) -> FlightSummary:
-        # what a replay needs to show the flight as it was (docs/runtime.md, "Flight log")
+        # what a replay needs to show the flight as it was (docs/flight-log.md)
+        v0, v1 = self.vehicles
+        cables = self.params.vehicles[0].cable_length, self.params.vehicles[1].cable_length
         self.record(
             "/flight",
-            {
-                "mission": self.mission.name,
-                "vehicle_ids": [v.vid for v in self.vehicles],
-                "backends": [v.link.settings.backend.value for v in self.vehicles],
-                "flavours": [v.flavour.value for v in self.vehicles],
-                "tension_limits_n": list(self.tension_limits),
-                "bar_mass_config_kg": self.params.m,
-                "m_hat_kg": self.ctrl_cfg.m_hat,
-                "cable_lengths_m": [vp.cable_length for vp in self.params.vehicles],
-            },
+            FlightRecord(
+                mission=self.mission.name,
+                vehicle_ids=(v0.vid, v1.vid),
+                backends=(v0.link.settings.backend.value, v1.link.settings.backend.value),
+                flavours=(v0.flavour.value, v1.flavour.value),
+                tension_limits_n=self.tension_limits,
+                bar_mass_config_kg=self.params.m,
+                m_hat_kg=self.ctrl_cfg.m_hat,
+                cable_lengths_m=cables,
+            ),
         )
         try:
             async with asyncio.TaskGroup() as tg:
@@ -915,8 +924,9 @@ class FlightRuntime:
         while not self._log_q.empty():
             batch.append(self._log_q.get_nowait())
         names = (self.receiver.bodies.bar, *self.receiver.bodies.vehicles)
-        self.record("/mocap/gate", self.estimator.gate_counts((names[0], names[1], names[2])))
-        self.record("/summary", self._summary().as_json())
+        counts = self.estimator.gate_counts((names[0], names[1], names[2]))
+        self.record("/mocap/gate", GateRecord.of_counts(counts))
+        self.record("/summary", summary_record(self._summary()))
         while not self._log_q.empty():
             batch.append(self._log_q.get_nowait())
         await asyncio.to_thread(self._write_batch, batch)
@@ -1108,75 +1118,8 @@ class FlightRuntime:
         )
 
 
-def _control_record(
-    t: float,
-    phase: Phase,
-    obs: MocapObservation,
-    est: StateEstimate,
-    cmd: MotionCommand | None,
-    out: CycleOutput | None,
-    sps: tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint],
-    latency: float,
-    plan_t: float | None = None,
-) -> dict[str, Any]:
-    """The /control record (docs/runtime.md), of plain types: arrays as lists, so that it encodes
-    without a to_jsonable pass (the log's bytes are the same either way)."""
-    ndarray = np.ndarray
-
-    def _plain(a: Any) -> Any:  # a numpy array as a list of Python numbers
-        return a.tolist() if type(a) is ndarray else a
-
-    bar = est.bar
-    vs = est.vehicles
-    rec: dict[str, Any] = {
-        "t": t,
-        "phase": phase.value,
-        "frame": obs.frame_number,
-        "latency_s": latency,
-        "bar": {
-            "p": _plain(bar.position),
-            "v": _plain(bar.velocity),
-            "n": _plain(est.n),
-            "w": _plain(est.omega),
-            "age": bar.age,
-        },
-        "vehicles": [
-            {
-                "p": _plain(vs[i].position),
-                "v": _plain(vs[i].velocity),
-                "r": _plain(vs[i].rotation[:, 2]),
-            }
-            for i in (0, 1)
-        ],
-        "setpoints": [
-            {
-                "q": _plain(sp.q_ned_frd),
-                "thrust": sp.thrust,
-                "thrust_n": sp.thrust_n,
-                "tilt": sp.tilt,
-                "tilt_limited": sp.tilt_limited,
-                "thrust_saturated": sp.thrust_saturated,
-            }
-            for sp in sps
-        ],
-    }
-    if cmd is not None:
-        rec["ref"] = {
-            "p": cmd.reference.position,
-            "yaw": cmd.reference.yaw,
-            "load": cmd.load_fraction,
-        }
-    if out is not None:
-        rec["u"] = _plain(out.u_world)
-        rec["xi"] = out.xi
-        rec["tensions"] = _plain(out.tensions)
-        rec["cables"] = out.cable_length_measured
-        rec["err"] = {"p": _plain(out.position_error), "yaw": out.yaw_error}
-        rec["saturation"] = [
-            {"x": s.x, "y": s.y, "z": s.z, "i": s.integral} for s in out.saturation
-        ]
-    rec["plan_t"] = plan_t
-    return rec
+# The /control record of a cycle (docs/flight-log.md): the typed record of flightapp.log.records.
+_control_record = control_record
 
 
 def unix_time() -> float:

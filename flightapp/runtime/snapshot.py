@@ -3,8 +3,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from flightapp.log.records import ControlRecord, F
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,3 +83,94 @@ def snapshot_from_json(d: dict[str, Any]) -> FlightSnapshot:
     fields = {k: tup(v) for k, v in d.items() if k not in ("vehicles", "events")}
     events = tuple((float(e[0]), str(e[1]), str(e[2])) for e in d["events"])
     return FlightSnapshot(**fields, vehicles=(vs[0], vs[1]), events=events)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleCycleView:
+    """What a VehicleSnapshot shows of one control cycle."""
+
+    position: tuple[float, float, float] | None
+    thrust: float | None
+    thrust_n: float | None
+    thrust_saturated: bool
+    tilt_deg: float | None
+    tilt_limited: bool
+    xi: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class CycleView:
+    """What a FlightSnapshot shows of one control cycle: the fields that come from its /control
+    record (flightapp.log.records.ControlRecord), the same for a replay as for the flight."""
+
+    phase: str
+    plan_t: float | None
+    bar_position: tuple[float, float, float] | None
+    reference_position: tuple[float, float, float] | None
+    bar_yaw_deg: float | None
+    reference_yaw_deg: float | None
+    bar_pitch_deg: float | None
+    position_error_m: float | None
+    yaw_error_deg: float | None
+    tensions_n: tuple[float, float] | None
+    vehicles: tuple[VehicleCycleView, VehicleCycleView]
+    warnings: tuple[str, ...]  # "<vehicle id>: tilt limited" ...: the safety state's WARN reasons
+
+
+def _t3(v: tuple[F, F, F]) -> tuple[float, float, float] | None:
+    x, y, z = v
+    return None if x is None or y is None or z is None else (x, y, z)
+
+
+def _t2(v: tuple[F, F]) -> tuple[float, float] | None:
+    a, b = v
+    return None if a is None or b is None else (a, b)
+
+
+def _deg(x: F) -> float | None:
+    return None if x is None else math.degrees(x)
+
+
+def cycle_view(rec: ControlRecord, vehicle_ids: tuple[str, str]) -> CycleView:
+    """The snapshot's fields of one control cycle (bar axis n = (cos th cos psi, cos th sin psi,
+    sin th): yaw psi and pitch th in degrees). A value the log holds as null (not finite) is None."""
+    n = _t3(rec.bar.n)
+    err, ref, tens, xi, sats = rec.err, rec.ref, rec.tensions, rec.xi, rec.saturation
+    err_p = None if err is None else _t3(err.p)
+    vehicles = []
+    warnings = []
+    for j in (0, 1):
+        sp = rec.setpoints[j]
+        law_saturated = sats is not None and any((sats[j].x, sats[j].y, sats[j].z, sats[j].i))
+        for what, on in (
+            ("tilt limited", sp.tilt_limited),
+            ("thrust saturated", sp.thrust_saturated),
+            ("law saturated", law_saturated),
+        ):
+            if on:
+                warnings.append(f"{vehicle_ids[j]}: {what}")
+        vehicles.append(
+            VehicleCycleView(
+                position=_t3(rec.vehicles[j].p),
+                thrust=sp.thrust,
+                thrust_n=sp.thrust_n,
+                thrust_saturated=sp.thrust_saturated,
+                tilt_deg=_deg(sp.tilt),
+                tilt_limited=sp.tilt_limited,
+                xi=None if xi is None else xi[j],
+            )
+        )
+    return CycleView(
+        phase=rec.phase.value,
+        plan_t=rec.plan_t,
+        bar_position=_t3(rec.bar.p),
+        reference_position=None if ref is None else _t3(ref.p),
+        bar_yaw_deg=None if n is None else math.degrees(math.atan2(n[1], n[0])),
+        reference_yaw_deg=None if ref is None else _deg(ref.yaw),
+        bar_pitch_deg=None if n is None else math.degrees(math.asin(max(-1.0, min(1.0, n[2])))),
+        position_error_m=None if err_p is None else math.hypot(*err_p),
+        yaw_error_deg=None if err is None else _deg(err.yaw),
+        tensions_n=None if tens is None else _t2(tens),
+        vehicles=(vehicles[0], vehicles[1]),
+        warnings=tuple(warnings),
+    )

@@ -1,16 +1,18 @@
 """A recorded flight as a stream of FlightSnapshots: `flightapp replay LOG.mcap`.
 
-The log's /control records (one per control cycle) give the bar, the reference, the errors, the
+The log's /control records (one per control cycle) give, through the same `cycle_view` as the live
+snapshot's cycle fields (flightapp.runtime.snapshot), the bar, the reference, the errors, the
 tensions, each vehicle's position and setpoint (thrust, saturation, tilt) and the integral terms; the
 /event records (or the /summary's list, complete where the log's tail is not) give the events and,
-from their texts, the states the runtime announced (armed,
-holding, land requested, aborted, awaiting the take-off confirmation). The safety state is derived
-from those the way FlightRuntime.safety_state() does it.
+from their texts, the states the runtime announced (armed, holding, land requested, aborted,
+awaiting the take-off confirmation). The safety state is derived from those the way
+FlightRuntime.safety_state() does it. The /flight start record gives the vehicle ids, backends,
+flavours, tension limits and the configured bar mass.
 
 What the log does not record stays None (or empty): the plan step labels, heartbeat ages, autopilot
 modes, batteries, mocap ages of the vehicles, each vehicle's own position error, the bar-mass
-estimate. The tension limits and the configured bar mass are not in the log either: they are NaN,
-and the dashboard shows the gauges without limits.
+estimate. A log without a /flight record (older flights) has no tension limits or configured bar
+mass either: they are NaN, and the dashboard shows the gauges without limits.
 """
 
 from __future__ import annotations
@@ -21,8 +23,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from flightapp.log.flightlog import read_log
-from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot
+from flightapp.log.flightlog import mission_name, read_log
+from flightapp.log.records import ControlRecord, EventRecord, FlightRecord, SummaryRecord
+from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot, cycle_view
 from flightapp.tui.source import SnapshotSink, StatusSink
 
 _LANDING_PHASES = frozenset({"lower", "release", "descend", "landed"})
@@ -30,29 +33,17 @@ _LATENCY_WINDOW = 250  # cycles, as the runtime's
 _RATE_WINDOW = 100
 
 
-def _t3(v: Any) -> tuple[float, float, float] | None:
-    if not isinstance(v, list) or len(v) != 3 or any(x is None for x in v):
-        return None
-    return (float(v[0]), float(v[1]), float(v[2]))
-
-
-def _deg(x: Any) -> float | None:
-    return None if x is None else math.degrees(float(x))
-
-
 def _mission_name(path: Path) -> str:
-    try:
-        from mcap.reader import make_reader
-
-        with open(path, "rb") as fh:
-            for md in make_reader(fh).iter_metadata():
-                if md.name == "flightapp" and "mission" in md.metadata:
-                    return str(md.metadata["mission"])
-    except Exception:  # a truncated log has no summary section: fall back to the file name
-        pass
-    stem = path.stem
+    name = mission_name(path)
+    if name is not None:
+        return name
+    stem = path.stem  # <date>-<time>-<mission>.mcap, as the runtime names its logs
     parts = stem.split("-", 2)
     return parts[2] if len(parts) == 3 and parts[0].isdigit() else stem
+
+
+def _event(e: EventRecord) -> tuple[float, str, str]:
+    return (e.t, e.kind.value, e.text)
 
 
 class ReplayLog:
@@ -62,35 +53,35 @@ class ReplayLog:
         self.path = Path(path)
         self.mission = _mission_name(self.path)
         self.times: list[float] = []
-        self.control: list[dict[str, Any]] = []
+        self.control: list[ControlRecord] = []
         self.events: list[tuple[float, str, str]] = []
-        self.summary: dict[str, Any] | None = None
+        self.summary: SummaryRecord | None = None
         self._summary_t: float | None = None
-        self.flight: dict[str, Any] | None = None  # the /flight start record
+        self.flight: FlightRecord | None = None  # the /flight start record
         for rec in read_log(self.path):
-            if rec.topic == "/control":
+            d = rec.data
+            if isinstance(d, ControlRecord):
                 self.times.append(rec.t)
-                self.control.append(rec.data)
-            elif rec.topic == "/event":
-                d = rec.data
-                self.events.append((float(d.get("t", rec.t)), str(d["kind"]), str(d["text"])))
-            elif rec.topic == "/summary":
-                self.summary = rec.data
+                self.control.append(d)
+            elif isinstance(d, EventRecord):
+                self.events.append(_event(d))
+            elif isinstance(d, SummaryRecord):
+                self.summary = d
                 self._summary_t = rec.t
-            elif rec.topic == "/flight":  # the start-of-flight record (older logs have none)
-                self.flight = rec.data
-        if self.summary is not None and self.summary.get("events"):
+            elif isinstance(d, FlightRecord):  # the start-of-flight record (older logs have none)
+                self.flight = d
+        if self.summary is not None and self.summary.events:
             # the summary lists every event of the flight; the log's last /event records can be
             # missing (written after the logger stopped), so it is the authority when present
-            self.events = [
-                (float(e["t"]), str(e["kind"]), str(e["text"])) for e in self.summary["events"]
-            ]
+            self.events = [_event(e) for e in self.summary.events]
         if not self.times and not self.events:
             raise ValueError(f"{self.path}: no /control or /event records in this log")
         self._event_times = [e[0] for e in self.events]
-        ids: list[str] = list((self.flight or {}).get("vehicle_ids") or [])
-        if not ids and self.summary is not None:
-            ids = list((self.summary.get("tension_min_N") or {}).keys())
+        ids: tuple[str, ...] = ()
+        if self.flight is not None:
+            ids = self.flight.vehicle_ids
+        elif self.summary is not None:
+            ids = self.summary.vehicle_ids
         self.vehicle_ids = (ids[0], ids[1]) if len(ids) == 2 else ("vehicle 1", "vehicle 2")
         ends = [*self.times[-1:], *self._event_times[-1:]]
         if self._summary_t is not None:
@@ -99,13 +90,9 @@ class ReplayLog:
         self.t_start = min(starts)
         self.t_end = max(ends)
 
-    def _tension_limits(self) -> tuple[float, float]:
-        lim = (self.flight or {}).get("tension_limits_n")
-        return (float(lim[0]), float(lim[1])) if lim else (math.nan, math.nan)
-
     def snapshot_at(self, t: float) -> FlightSnapshot:
         i = bisect.bisect_right(self.times, t) - 1
-        d: dict[str, Any] = self.control[i] if i >= 0 else {}
+        cv = cycle_view(self.control[i], self.vehicle_ids) if i >= 0 else None
         k = bisect.bisect_right(self._event_times, t)
         evs = self.events[:k]
         armed = holding = land_requested = awaiting = False
@@ -130,19 +117,7 @@ class ReplayLog:
                 awaiting = False
             if kind == "phase":
                 phase_from_events = text.split(":", 1)[0].strip()
-        phase = str(d.get("phase", phase_from_events))
-        sps = d.get("setpoints") or [{}, {}]
-        sats = d.get("saturation") or []
-        warn = [
-            f"{self.vehicle_ids[j]}: {what}"
-            for j in (0, 1)
-            for what, on in (
-                ("tilt limited", bool(sps[j].get("tilt_limited"))),
-                ("thrust saturated", bool(sps[j].get("thrust_saturated"))),
-                ("law saturated", j < len(sats) and any(bool(x) for x in sats[j].values())),
-            )
-            if on
-        ]
+        phase = phase_from_events if cv is None else cv.phase
         if aborted is not None:
             safety, reason = "ABORT", aborted
         elif land_requested:
@@ -151,37 +126,30 @@ class ReplayLog:
             safety, reason = "LANDING", "plan complete"
         elif holding:
             safety, reason = "HOLD", "operator hold"
-        elif warn:
-            safety, reason = "WARN", "; ".join(warn)
+        elif cv is not None and cv.warnings:
+            safety, reason = "WARN", "; ".join(cv.warnings)
         else:
             safety, reason = "OK", ""
-        bar = d.get("bar") or {}
-        n = _t3(bar.get("n"))
-        ref = d.get("ref")
-        err = d.get("err")
-        tens = d.get("tensions")
-        xi = d.get("xi")
         lat = sorted(
-            float(r["latency_s"])
+            r.latency_s
             for r in self.control[max(0, i - _LATENCY_WINDOW + 1) : i + 1]
-            if r.get("latency_s") is not None
+            if r.latency_s is not None
         )
         rate = None
         if i >= 2:
             j = max(0, i - _RATE_WINDOW)
             dt = self.times[i] - self.times[j]
-            f0, f1 = self.control[j].get("frame"), self.control[i].get("frame")
-            if dt > 0 and isinstance(f0, int) and isinstance(f1, int):
-                rate = (f1 - f0) / dt
+            if dt > 0:
+                rate = (self.control[i].frame - self.control[j].frame) / dt
+        fl = self.flight
         vehicles = []
         for j in (0, 1):
-            vd = (d.get("vehicles") or [{}, {}])[j]
-            sp = sps[j]
+            vc = None if cv is None else cv.vehicles[j]
             vehicles.append(
                 VehicleSnapshot(
                     vehicle_id=self.vehicle_ids[j],
-                    backend=str(((self.flight or {}).get("backends") or ["", ""])[j]),
-                    flavour=str(((self.flight or {}).get("flavours") or ["", ""])[j]),
+                    backend="" if fl is None else fl.backends[j],
+                    flavour="" if fl is None else fl.flavours[j],
                     connected=True,
                     heartbeat_age_s=None,
                     mode="",
@@ -190,14 +158,14 @@ class ReplayLog:
                     battery_pct=None,
                     battery_v=None,
                     mocap_age_s=None,
-                    position=_t3(vd.get("p")),
+                    position=None if vc is None else vc.position,
                     position_error_m=None,
-                    thrust=sp.get("thrust"),
-                    thrust_n=sp.get("thrust_n"),
-                    thrust_saturated=bool(sp.get("thrust_saturated")),
-                    tilt_deg=_deg(sp.get("tilt")),
-                    tilt_limited=bool(sp.get("tilt_limited")),
-                    xi=None if xi is None else float(xi[j]),
+                    thrust=None if vc is None else vc.thrust,
+                    thrust_n=None if vc is None else vc.thrust_n,
+                    thrust_saturated=vc is not None and vc.thrust_saturated,
+                    tilt_deg=None if vc is None else vc.tilt_deg,
+                    tilt_limited=vc is not None and vc.tilt_limited,
+                    xi=None if vc is None else vc.xi,
                     yaw_offset_deg=0.0,
                 )
             )
@@ -205,24 +173,22 @@ class ReplayLog:
             t=t,
             mission=self.mission,
             phase=phase,
-            plan_t=d.get("plan_t"),
+            plan_t=None if cv is None else cv.plan_t,
             holding=holding,
             safety_state=safety,
             safety_reason=reason,
             step="",
             next_step="",
-            bar_position=_t3(bar.get("p")),
-            reference_position=None if ref is None else _t3(ref.get("p")),
-            bar_yaw_deg=None if n is None else math.degrees(math.atan2(n[1], n[0])),
-            reference_yaw_deg=None if ref is None else _deg(ref.get("yaw")),
-            bar_pitch_deg=None if n is None else math.degrees(math.asin(max(-1.0, min(1.0, n[2])))),
-            position_error_m=None
-            if err is None
-            else math.sqrt(sum(float(c) ** 2 for c in err["p"])),
-            yaw_error_deg=None if err is None else _deg(err.get("yaw")),
-            tensions_n=None if tens is None else (float(tens[0]), float(tens[1])),
-            tension_limits_n=self._tension_limits(),
-            bar_mass_config_kg=float((self.flight or {}).get("bar_mass_config_kg", math.nan)),
+            bar_position=None if cv is None else cv.bar_position,
+            reference_position=None if cv is None else cv.reference_position,
+            bar_yaw_deg=None if cv is None else cv.bar_yaw_deg,
+            reference_yaw_deg=None if cv is None else cv.reference_yaw_deg,
+            bar_pitch_deg=None if cv is None else cv.bar_pitch_deg,
+            position_error_m=None if cv is None else cv.position_error_m,
+            yaw_error_deg=None if cv is None else cv.yaw_error_deg,
+            tensions_n=None if cv is None else cv.tensions_n,
+            tension_limits_n=(math.nan, math.nan) if fl is None else fl.tension_limits_n,
+            bar_mass_config_kg=math.nan if fl is None else fl.bar_mass_config_kg,
             bar_mass_estimate_kg=None,
             latency_ms_p50=None if not lat else 1e3 * lat[len(lat) // 2],
             latency_ms_max=None if not lat else 1e3 * lat[-1],

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from flightapp.config import load_mission
-from flightapp.log.flightlog import read_log
+from flightapp.log.flightlog import read_channel
+from flightapp.log.records import CONTROL
 from flightapp.runtime.app import RuntimeOptions
 from flightapp.runtime.events import FlightSummary
 from flightapp.runtime.launch import LaunchOptions, run_flight
@@ -51,12 +52,11 @@ class PlanTrace:
 def plan_trace(log: str | None) -> PlanTrace:
     assert log is not None
     t, e, y, xi = [], [], [], []
-    for rec in read_log(Path(log), topics={"/control"}):
-        d = rec.data
-        if d.get("plan_t") is None or "err" not in d:
+    for _, d in read_channel(Path(log), CONTROL):
+        if d.plan_t is None or d.err is None or d.err.yaw is None:
             continue
-        t.append(d["plan_t"])
-        e.append(float(np.linalg.norm(d["err"]["p"])))
-        y.append(math.degrees(d["err"]["yaw"]))
-        xi.append(d["xi"])
+        t.append(d.plan_t)
+        e.append(float(np.linalg.norm(np.asarray(d.err.p, dtype=float))))  # None (NaN) -> NaN
+        y.append(math.degrees(d.err.yaw))
+        xi.append(d.xi)
     return PlanTrace(np.array(t), np.array(e), np.array(y), np.array(xi))

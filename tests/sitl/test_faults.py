@@ -20,7 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from flightapp.log.flightlog import read_log
+from flightapp.log.flightlog import read_channel
+from flightapp.log.records import EVENT
 from flightapp.runtime.launch import free_udp_port
 from tests.sitl.faults import CASES, SAFE_IMPACT_MPS, FaultCase, FaultRow, Outcome, measure
 from tests.sitl.faults import outcome_of as flight_outcome
@@ -57,7 +58,7 @@ def test_fault_ends_in_a_safe_state(
             assert "both vehicles armed" not in texts
     # the log holds every event, in order, up to the last
     assert s.log is not None
-    logged = [r.data["text"] for r in read_log(Path(s.log), topics={"/event"})]
+    logged = [e.text for _, e in read_channel(Path(s.log), EVENT)]
     assert logged == texts
 
 

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from flightapp.log.flightlog import read_log
+from flightapp.log.flightlog import read_channel
+from flightapp.log.records import EVENT
 from tests.sitl.flights import MISSIONS, fly_sitl
 
 pytestmark = pytest.mark.sitl
@@ -34,7 +35,7 @@ def test_autopilot_refusing_to_arm_ends_with_both_disarmed(tmp_path: Path) -> No
     assert _texts(s)[-1] == "both vehicles disarmed"
     # the flight log holds every event, up to the last (its tail was once lost to a cancelled write)
     assert s.log is not None
-    logged = [r.data["text"] for r in read_log(Path(s.log), topics={"/event"})]
+    logged = [e.text for _, e in read_channel(Path(s.log), EVENT)]
     assert logged == _texts(s)
 
 

@@ -12,53 +12,52 @@ from typing import Any
 import numpy as np
 import pytest
 
+from flightapp.flight.profile import Phase
 from flightapp.log.flightlog import FlightLogWriter, read_log
+from flightapp.log.records import (
+    BarState,
+    ControlRecord,
+    ErrorState,
+    EventRecord,
+    ReferenceState,
+    SaturationState,
+    SetpointState,
+    SummaryRecord,
+    VehicleState,
+)
+from flightapp.runtime.events import EventKind
 from flightapp.tui.app import DashboardApp
 from flightapp.tui.replay import ReplayLog, ReplaySource
 from tests.tui.served import screen_text
 
 
-def _control(t: float, phase: str, *, plan_t: float | None = None, sat: bool = False) -> Any:
-    """A /control record shaped like the runtime's (flightapp.runtime.app._control_record)."""
-    return {
-        "t": 1000.0 + t,
-        "phase": phase,
-        "frame": int(100 * t),
-        "latency_s": 0.002 if t < 5 else 0.004,
-        "bar": {"p": [0.1, 0.0, 1.0], "v": [0, 0, 0], "n": [1.0, 0.0, 0.0], "w": [0, 0, 0]},
-        "vehicles": [
-            {"p": [1.0, 0.0, 2.3], "v": [0, 0, 0], "r": [0, 0, 1]},
-            {"p": [-1.0, 0.0, 2.3], "v": [0, 0, 0], "r": [0, 0, 1]},
-        ],
-        "setpoints": [
-            {
-                "q": [1, 0, 0, 0],
-                "thrust": 0.5,
-                "thrust_n": 29.0,
-                "tilt": 0.05,
-                "tilt_limited": sat,
-                "thrust_saturated": False,
-            },
-            {
-                "q": [1, 0, 0, 0],
-                "thrust": 0.6,
-                "thrust_n": 41.0,
-                "tilt": 0.02,
-                "tilt_limited": False,
-                "thrust_saturated": False,
-            },
-        ],
-        "ref": {"p": [0.0, 0.0, 1.0], "yaw": 0.0, "load": 1.0},
-        "u": [0.0] * 6,
-        "xi": [0.01, -0.02],
-        "tensions": [7.0, 7.5],
-        "err": {"p": [0.1, 0.0, 0.0], "yaw": 0.0},
-        "saturation": [
-            {"x": False, "y": False, "z": False, "i": False},
-            {"x": False, "y": False, "z": False, "i": False},
-        ],
-        "plan_t": plan_t,
-    }
+def _control(t: float, phase: Phase, *, plan_t: float | None = None, sat: bool = False) -> Any:
+    """A /control record as the runtime writes it (flightapp.log.records.ControlRecord)."""
+    zero = (0.0, 0.0, 0.0)
+    sp = dict(q=(1.0, 0.0, 0.0, 0.0), tilt_limited=False, thrust_saturated=False)
+    no_sat = SaturationState(x=False, y=False, z=False, i=False)
+    return ControlRecord(
+        t=1000.0 + t,
+        phase=phase,
+        frame=int(100 * t),
+        latency_s=0.002 if t < 5 else 0.004,
+        bar=BarState(p=(0.1, 0.0, 1.0), v=zero, n=(1.0, 0.0, 0.0), w=zero),
+        vehicles=(
+            VehicleState(p=(1.0, 0.0, 2.3), v=zero, r=(0.0, 0.0, 1.0)),
+            VehicleState(p=(-1.0, 0.0, 2.3), v=zero, r=(0.0, 0.0, 1.0)),
+        ),
+        setpoints=(
+            SetpointState(**{**sp, "tilt_limited": sat}, thrust=0.5, thrust_n=29.0, tilt=0.05),
+            SetpointState(**sp, thrust=0.6, thrust_n=41.0, tilt=0.02),
+        ),
+        ref=ReferenceState(p=(0.0, 0.0, 1.0), yaw=0.0, load=1.0),
+        u=(0.0,) * 6,
+        xi=(0.01, -0.02),
+        tensions=(7.0, 7.5),
+        err=ErrorState(p=(0.1, 0.0, 0.0), yaw=0.0),
+        saturation=(no_sat, no_sat),
+        plan_t=plan_t,
+    )
 
 
 @pytest.fixture
@@ -77,13 +76,29 @@ def synthetic_log(tmp_path: Path) -> Path:
         (10.0, "fault", "abort: operator abort (from ipc operator)"),
         (12.0, "safe", "both vehicles disarmed"),
     ]
-    controls = [(4.0 + 0.5 * k, "plan") for k in range(13)]  # 4.0 .. 10.0
-    recs = [(t, "/event", {"t": t, "kind": k, "text": x}) for t, k, x in events] + [
-        (t, "/control", _control(t, ph, plan_t=t - 4.0, sat=(t == 9.0))) for t, ph in controls
+    controls = [4.0 + 0.5 * k for k in range(13)]  # 4.0 .. 10.0
+    recs: list[tuple[float, str, Any]] = [
+        (t, "/event", EventRecord(t=t, kind=EventKind(k), text=x)) for t, k, x in events
+    ]
+    recs += [
+        (t, "/control", _control(t, Phase.PLAN, plan_t=t - 4.0, sat=(t == 9.0))) for t in controls
     ]
     for t, topic, payload in sorted(recs, key=lambda r: r[0]):
         w.write(topic, t, payload)
-    w.write("/summary", 12.0, {"tension_min_N": {"astec": 7.0, "tarot": 7.5}})
+    summary = SummaryRecord(
+        completed=False,
+        aborted=True,
+        abort_reason="operator abort (from ipc operator)",
+        duration_s=12.0,
+        bar_pos_err_rms_m=None,
+        bar_pos_err_final_m=None,
+        bar_yaw_err_final_deg=None,
+        tension_min_N={"astec": 7.0, "tarot": 7.5},
+        tension_max_N={"astec": 7.0, "tarot": 7.5},
+        events=(),  # (empty: the /event records stand)
+        log=None,
+    )
+    w.write("/summary", 12.0, summary)
     w.close()
     return path
 
@@ -132,20 +147,21 @@ def test_replay_of_a_recorded_sitl_flight(sitl_log: Path) -> None:
     assert log.mission == "hover"
     assert log.vehicle_ids == ("astec", "tarot")
     # the plan's cycles: the converter gives what the log says
-    plan = [(t, d) for t, d in zip(log.times, log.control, strict=True) if d["phase"] == "plan"]
+    plan = [(t, d) for t, d in zip(log.times, log.control, strict=True) if d.phase is Phase.PLAN]
     assert len(plan) > 100
     t, d = plan[len(plan) // 2]
     s = log.snapshot_at(t)
     assert s.phase == "plan"
     assert s.armed_any
     assert s.safety_state in ("OK", "WARN")
-    assert s.position_error_m == pytest.approx(float(np.linalg.norm(d["err"]["p"])))
-    assert s.bar_position == pytest.approx(tuple(d["bar"]["p"]))
+    assert d.err is not None
+    assert s.position_error_m == pytest.approx(float(np.linalg.norm(d.err.p)))
+    assert s.bar_position == pytest.approx(d.bar.p)
     assert s.reference_position == pytest.approx((0.0, 0.0, 1.0), abs=1e-6)
     assert s.tensions_n is not None
     assert all(x > 0 for x in s.tensions_n)
     assert all(v.position is not None and v.position[2] > 1.0 for v in s.vehicles)
-    assert s.vehicles[1].thrust == pytest.approx(d["setpoints"][1]["thrust"])
+    assert s.vehicles[1].thrust == pytest.approx(d.setpoints[1].thrust)
     # from the log's /flight start record: what the gauges and the vehicle panels need
     assert s.bar_mass_config_kg == pytest.approx(1.48)
     lo, hi = s.tension_limits_n
@@ -170,7 +186,7 @@ def test_replay_plays_through_the_dashboard(sitl_log: Path) -> None:
         log = ReplayLog(sitl_log)
         src = ReplaySource(log, speed=1.0)
         plan_start = next(
-            t for t, d in zip(log.times, log.control, strict=True) if d["phase"] == "plan"
+            t for t, d in zip(log.times, log.control, strict=True) if d.phase is Phase.PLAN
         )
         src.t = plan_start
         app = DashboardApp(src)
@@ -204,3 +220,34 @@ def test_replay_plays_through_the_dashboard(sitl_log: Path) -> None:
             assert not app.is_running
 
     asyncio.run(main())
+
+
+V1_LOG = Path(__file__).parents[1] / "log" / "data" / "v1-hover.mcap"
+
+
+def test_replay_of_a_v1_log_from_the_previous_release() -> None:
+    log = ReplayLog(V1_LOG)
+    assert log.mission == "hover"
+    assert log.vehicle_ids == ("astec", "tarot")
+    plan = [t for t, d in zip(log.times, log.control, strict=True) if d.phase is Phase.PLAN]
+    s = log.snapshot_at(plan[len(plan) // 2])
+    assert (s.phase, s.safety_state) == ("plan", "OK")
+    assert s.tensions_n is not None
+    assert 0 < s.tension_limits_n[0] < s.tensions_n[0]
+    assert s.reference_position == pytest.approx((0.0, 0.0, 1.0))
+    assert log.snapshot_at(log.t_end).done
+
+
+def test_replay_refuses_a_log_of_a_newer_schema_by_name(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    from flightapp.cli import EXIT_INVALID, main
+
+    path = tmp_path / "future.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="flightapp-log/3")
+        w.finish()
+    with pytest.raises(ValueError, match=rf"{path}: flight-log schema version 3"):
+        ReplayLog(path)
+    assert main(["report", str(path)]) == EXIT_INVALID

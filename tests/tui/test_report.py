@@ -10,7 +10,9 @@ import pytest
 
 from flightapp.cli import EXIT_INVALID, EXIT_OK, main
 from flightapp.log.flightlog import FlightLogWriter
+from flightapp.log.records import EventRecord
 from flightapp.report.markdown import write_report
+from flightapp.runtime.events import EventKind
 
 
 def test_report_of_a_sitl_flight(
@@ -40,8 +42,8 @@ def test_report_of_a_sitl_flight(
 def test_report_of_a_log_that_never_flew(tmp_path: Path) -> None:
     log = tmp_path / "crashed.mcap"
     w = FlightLogWriter(log)
-    w.write("/event", 0.0, {"t": 0.0, "kind": "phase", "text": "connect"})
-    w.write("/event", 1.5, {"t": 1.5, "kind": "fault", "text": "abort: mocap | lost"})
+    w.write("/event", 0.0, EventRecord(t=0.0, kind=EventKind.PHASE, text="connect"))
+    w.write("/event", 1.5, EventRecord(t=1.5, kind=EventKind.FAULT, text="abort: mocap | lost"))
     w.close()
     out = write_report(log, tmp_path / "r.md")
     md = out.read_text()

@@ -1,1 +1,2 @@
-"""Flight logs: MCAP (JSON-encoded channels, opens in Foxglove and PlotJuggler) and MAVLink .tlog."""
+"""Flight logs: MCAP (typed JSON records with a JSON Schema per channel, opens in Foxglove and
+PlotJuggler; docs/flight-log.md) and MAVLink .tlog."""

@@ -168,7 +168,7 @@ def cycle_view(rec: ControlRecord, vehicle_ids: tuple[str, str]) -> CycleView:
         bar_yaw_deg=None if n is None else math.degrees(math.atan2(n[1], n[0])),
         reference_yaw_deg=None if ref is None else _deg(ref.yaw),
         bar_pitch_deg=None if n is None else math.degrees(math.asin(max(-1.0, min(1.0, n[2])))),
-        position_error_m=None if err_p is None else math.hypot(*err_p),
+        position_error_m=None if err_p is None else math.sqrt(sum(c**2 for c in err_p)),
         yaw_error_deg=None if err is None else _deg(err.yaw),
         tensions_n=None if tens is None else _t2(tens),
         vehicles=(vehicles[0], vehicles[1]),

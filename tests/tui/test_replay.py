@@ -251,3 +251,44 @@ def test_replay_refuses_a_log_of_a_newer_schema_by_name(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=rf"{path}: flight-log schema version 3"):
         ReplayLog(path)
     assert main(["report", str(path)]) == EXIT_INVALID
+
+
+def test_the_replayed_view_of_a_cycle_is_what_the_live_snapshot_shows_of_it() -> None:
+    """cycle_view(record) against the live snapshot's formulas (FlightRuntime.snapshot and
+    safety_state) applied to the same cycle's estimate and output."""
+    from flightapp.runtime.app import _control_record
+    from flightapp.runtime.snapshot import cycle_view
+    from tests.log.test_control_record import cycles
+
+    ids = ("astec", "tarot")
+    for args in cycles(40)[::7]:
+        _t, phase, _obs, est, cmd, out, sps, _lat, plan_t = args
+        v = cycle_view(_control_record(*args), ids)
+        n = est.n
+        assert (v.phase, v.plan_t) == (phase.value, plan_t)
+        assert v.bar_position == pytest.approx(tuple(est.bar.position), abs=0)
+        assert v.reference_position == pytest.approx(cmd.reference.position, abs=0)
+        assert v.bar_yaw_deg == pytest.approx(math.degrees(math.atan2(n[1], n[0])), rel=1e-15)
+        assert v.bar_pitch_deg == pytest.approx(math.degrees(math.asin(n[2])), rel=1e-15)
+        assert v.reference_yaw_deg == pytest.approx(math.degrees(cmd.reference.yaw))
+        assert v.position_error_m == pytest.approx(float(np.linalg.norm(out.position_error)))
+        assert v.yaw_error_deg == pytest.approx(math.degrees(out.yaw_error))
+        assert v.tensions_n == pytest.approx(tuple(out.tensions), abs=0)
+        for j in (0, 1):
+            vj, sp = v.vehicles[j], sps[j]
+            assert vj.position == pytest.approx(tuple(est.vehicles[j].position), abs=0)
+            assert (vj.thrust, vj.thrust_n) == (sp.thrust, sp.thrust_n)
+            assert vj.tilt_deg == pytest.approx(math.degrees(sp.tilt))
+            assert (vj.tilt_limited, vj.thrust_saturated) == (sp.tilt_limited, sp.thrust_saturated)
+            assert vj.xi == out.xi[j]
+        live_warnings = [
+            f"{vid}: {what}"
+            for vid, sp, sat in zip(ids, out.setpoints, out.saturation, strict=True)
+            for what, on in (
+                ("tilt limited", sp.tilt_limited),
+                ("thrust saturated", sp.thrust_saturated),
+                ("law saturated", sat.any),
+            )
+            if on
+        ]
+        assert list(v.warnings) == live_warnings

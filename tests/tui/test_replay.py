@@ -292,3 +292,31 @@ def test_the_replayed_view_of_a_cycle_is_what_the_live_snapshot_shows_of_it() ->
             if on
         ]
         assert list(v.warnings) == live_warnings
+
+
+def test_a_sitl_flight_log_meets_the_schemas_it_declares(sitl_log: Path) -> None:
+    """Every channel the runtime writes, each message valid under the JSON Schema the file declares
+    for its channel (every 10th /control record: jsonschema is slow) and decoded to its type."""
+    import json
+
+    import jsonschema
+    from mcap.reader import make_reader
+
+    from flightapp.log.records import CHANNELS
+
+    counts: dict[str, int] = {}
+    with open(sitl_log, "rb") as fh:
+        validators: dict[int, jsonschema.Draft202012Validator] = {}
+        for schema, channel, message in make_reader(fh).iter_messages():
+            assert schema is not None
+            assert schema.name == CHANNELS[channel.topic].schema_name
+            n = counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/control" and n % 10:
+                continue
+            if schema.id not in validators:
+                validators[schema.id] = jsonschema.Draft202012Validator(json.loads(schema.data))
+            validators[schema.id].validate(json.loads(message.data))
+    assert set(counts) == set(CHANNELS)
+    assert counts["/flight"] == counts["/summary"] == counts["/mocap/gate"] == 1
+    decoded = {r.topic: type(r.data) for r in read_log(sitl_log)}
+    assert decoded == {topic: ch.type for topic, ch in CHANNELS.items()}

@@ -10,7 +10,7 @@ whom. The parts, one module each:
 - supervision.py: the supervisor's observations (a pure function of a cycle's result, the links,
   the phase and the time) and its decisions carried out
 - projections.py: what observers see (safety state, snapshot, summary)
-- control_record.py: the /control log record; probe.py: the instrumentation seam
+- probe.py: the instrumentation seam (the log's records are flightapp.log.records)
 
 Tasks, started and cancelled together: one per vehicle link (receive, heartbeats); control;
 vision (each vehicle's mocap pose to its autopilot, right after a cycle); logger (a bounded queue
@@ -43,12 +43,18 @@ from flightapp.flight.estimator import (
 from flightapp.flight.profile import MotionProfile, Phase, ProfileTiming
 from flightapp.links.base import VehicleLink
 from flightapp.log.flightlog import FlightLogWriter
+from flightapp.log.records import (
+    FlightRecord,
+    GateRecord,
+    control_record,
+    event_record,
+    summary_record,
+)
 from flightapp.mavlink.modes import Flavour
 from flightapp.mocap.receiver import MocapReceiver
 from flightapp.runtime import projections
 from flightapp.runtime.checks import Preflight
 from flightapp.runtime.control import ControlLoop, CycleResult, Verdicts
-from flightapp.runtime.control_record import _control_record
 from flightapp.runtime.events import EventKind, FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.operator import CommandInbox, OperatorCommand
 from flightapp.runtime.probe import NULL_PROBE, Probe
@@ -61,7 +67,6 @@ __all__ = [
     "FlightOver",
     "FlightRuntime",
     "RuntimeOptions",
-    "_control_record",
     "default_log_path",
 ]
 
@@ -213,7 +218,7 @@ class FlightRuntime:
         (log.warning if kind is EventKind.FAULT else log.info)(
             "[%7.2f] %s: %s", ev.t, kind.value, text
         )
-        self.record("/event", ev.as_json())
+        self.record("/event", event_record(ev))
 
     def record(self, topic: str, payload: Any) -> None:
         if self.log is None:
@@ -226,19 +231,21 @@ class FlightRuntime:
     # -- the program --------------------------------------------------------------------------
     async def run(self) -> FlightSummary:
         self.probe.flight_started(self)
-        # what a replay needs to show the flight as it was (docs/runtime.md, "Flight log")
+        # what a replay needs to show the flight as it was (docs/flight-log.md)
+        v0, v1 = self.vehicles
+        cables = self.params.vehicles[0].cable_length, self.params.vehicles[1].cable_length
         self.record(
             "/flight",
-            {
-                "mission": self.mission.name,
-                "vehicle_ids": [v.vid for v in self.vehicles],
-                "backends": [v.link.settings.backend.value for v in self.vehicles],
-                "flavours": [v.flavour.value for v in self.vehicles],
-                "tension_limits_n": list(self.tension_limits),
-                "bar_mass_config_kg": self.params.m,
-                "m_hat_kg": self.ctrl_cfg.m_hat,
-                "cable_lengths_m": [vp.cable_length for vp in self.params.vehicles],
-            },
+            FlightRecord(
+                mission=self.mission.name,
+                vehicle_ids=(v0.vid, v1.vid),
+                backends=(v0.link.settings.backend.value, v1.link.settings.backend.value),
+                flavours=(v0.flavour.value, v1.flavour.value),
+                tension_limits_n=self.tension_limits,
+                bar_mass_config_kg=self.params.m,
+                m_hat_kg=self.ctrl_cfg.m_hat,
+                cable_lengths_m=cables,
+            ),
         )
         try:
             async with asyncio.TaskGroup() as tg:
@@ -329,7 +336,7 @@ class FlightRuntime:
         assert r.latency is not None
         profile = self.profile
         out = r.output if r.command is not None else None  # this cycle's law output only
-        rec = _control_record(
+        rec = control_record(
             r.t, profile.phase, r.obs, r.est, r.command, out, r.setpoints, r.latency,
             profile.plan_time(r.t),
         )  # fmt: skip
@@ -399,8 +406,9 @@ class FlightRuntime:
         while not self._log_q.empty():
             batch.append(self._log_q.get_nowait())
         names = (self.receiver.bodies.bar, *self.receiver.bodies.vehicles)
-        self.record("/mocap/gate", self.estimator.gate_counts((names[0], names[1], names[2])))
-        self.record("/summary", self._summary().as_json())
+        counts = self.estimator.gate_counts((names[0], names[1], names[2]))
+        self.record("/mocap/gate", GateRecord.of_counts(counts))
+        self.record("/summary", summary_record(self._summary()))
         while not self._log_q.empty():
             batch.append(self._log_q.get_nowait())
         await asyncio.to_thread(self._write_batch, batch)

@@ -260,10 +260,28 @@ class _Port:
 # The world
 # ----------------------------------------------------------------------------------------------
 
-# Layout of World._x (plain floats):
-#  0:3 p, 3:6 n, 6:9 v, 9:12 w                       (bar)
-#  12 + 12 i + (0:3 p_i, 3:6 v_i, 6:9 r_i, 9 yaw_i, 10 thrust F_i, 11 xi_i)   (vehicle i)
-_NX = 36
+# Layout of World._x, one flat list of plain floats (the kernel is scalar math for speed). The
+# kernel unpacks a block into named locals, e.g. `px, py, pz, nx, ... = x[_BAR]`, and writes it back
+# whole; everything else indexes by these names.
+# The bar: p, n, v, w (eq. 1's p, n, v, w).
+_BAR = slice(0, 12)
+_BAR_P, _BAR_N, _BAR_V, _BAR_W = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
+_BAR_VW = slice(6, 12)  # v and w together
+# Vehicle i: a block of _NV floats from _VEH[i]: p_i, v_i, r_i (eq. 1), yaw_i, produced thrust F_i,
+# the integrator xi_i of eq. 8; offsets inside the block:
+_NV = 12
+_OFF_P, _OFF_V, _OFF_R, _OFF_YAW, _OFF_F, _OFF_XI = 0, 3, 6, 9, 10, 11
+_VEH = (12, 24)
+_VEH_BLOCK = tuple(slice(b, b + _NV) for b in _VEH)
+_VEH_P = tuple(slice(b + _OFF_P, b + _OFF_P + 3) for b in _VEH)
+_VEH_V = tuple(slice(b + _OFF_V, b + _OFF_V + 3) for b in _VEH)
+_VEH_R = tuple(slice(b + _OFF_R, b + _OFF_R + 3) for b in _VEH)
+_VEH_PV = tuple(slice(b + _OFF_P, b + _OFF_V + 3) for b in _VEH)  # p_i and v_i together
+_VEH_Z = tuple(b + _OFF_P + 2 for b in _VEH)  # height of p_i
+_VEH_YAW = tuple(b + _OFF_YAW for b in _VEH)
+_VEH_F = tuple(b + _OFF_F for b in _VEH)
+_VEH_XI = tuple(b + _OFF_XI for b in _VEH)
+_NX = 12 + 2 * _NV
 
 
 class World:
@@ -330,30 +348,30 @@ class World:
         """Overwrite the state from a core 32-vector (eq. 1); cable modes re-derived from lengths."""
         z = np.asarray(z, dtype=float)
         x = self._x
-        x[0:3] = z[M.P].tolist()
-        x[3:6] = z[M.N].tolist()
-        x[6:9] = z[M.V].tolist()
-        x[9:12] = z[M.W].tolist()
+        x[_BAR_P] = z[M.P].tolist()
+        x[_BAR_N] = z[M.N].tolist()
+        x[_BAR_V] = z[M.V].tolist()
+        x[_BAR_W] = z[M.W].tolist()
         u_star = M.equilibrium_input(self._prm)
         for i in (0, 1):
-            b = 12 + 12 * i
-            x[b : b + 3] = z[M.POS[i]].tolist()
-            x[b + 3 : b + 6] = z[M.VEL[i]].tolist()
-            x[b + 6 : b + 9] = z[M.THR[i]].tolist()
-            x[b + 9] = yaw[i]
+            x[_VEH_P[i]] = z[M.POS[i]].tolist()
+            x[_VEH_V[i]] = z[M.VEL[i]].tolist()
+            x[_VEH_R[i]] = z[M.THR[i]].tolist()
+            x[_VEH_YAW[i]] = yaw[i]
             if thrust is not None:
-                x[b + 10] = thrust[i]
+                x[_VEH_F[i]] = thrust[i]
             else:
-                x[b + 10] = 0.0 if z[M.POS[i]][2] <= 1e-6 else float(u_star[3 * i + 2])
-            x[b + 11] = float(z[M.XI[i]])
+                x[_VEH_F[i]] = 0.0 if z[M.POS[i]][2] <= 1e-6 else float(u_star[3 * i + 2])
+            x[_VEH_XI[i]] = float(z[M.XI[i]])
             q = M.cable_vector(z, self._prm, i)
             self._taut[i] = (not self._broken[i]) and float(np.sqrt(q @ q)) >= self._prm.vehicles[
                 i
             ].cable_length - 1e-9
             v = self._veh[i]
-            v.rd = (float(x[b + 6]), float(x[b + 7]), float(x[b + 8]))
+            rx, ry, rz = x[_VEH_R[i]]
+            v.rd = (float(rx), float(ry), float(rz))
             v.yaw_d = yaw[i]
-            v.f_cmd = x[b + 10]
+            v.f_cmd = x[_VEH_F[i]]
 
     def set_xi_ref_heights(self, h1: float, h2: float) -> None:
         """Reference heights e3.p_i* of the integrators of eq. 8 (change with the bar reference)."""
@@ -364,16 +382,15 @@ class World:
         both cables are taut."""
         x = self._x
         z = np.empty(M.STATE_DIM)
-        z[M.P] = x[0:3]
-        z[M.N] = x[3:6]
-        z[M.V] = x[6:9]
-        z[M.W] = x[9:12]
+        z[M.P] = x[_BAR_P]
+        z[M.N] = x[_BAR_N]
+        z[M.V] = x[_BAR_V]
+        z[M.W] = x[_BAR_W]
         for i in (0, 1):
-            b = 12 + 12 * i
-            z[M.POS[i]] = x[b : b + 3]
-            z[M.VEL[i]] = x[b + 3 : b + 6]
-            z[M.THR[i]] = x[b + 6 : b + 9]
-            z[M.XI[i]] = x[b + 11]
+            z[M.POS[i]] = x[_VEH_P[i]]
+            z[M.VEL[i]] = x[_VEH_V[i]]
+            z[M.THR[i]] = x[_VEH_R[i]]
+            z[M.XI[i]] = x[_VEH_XI[i]]
         return z
 
     def tensions(self) -> tuple[float, float]:
@@ -387,60 +404,60 @@ class World:
         return self._broken[0], self._broken[1]
 
     def vehicle_on_ground(self, i: int) -> bool:
-        return self._x[12 + 12 * i + 2] <= self.cfg.ground.on_ground_eps and self.cfg.ground.enabled
+        return self._x[_VEH_Z[i]] <= self.cfg.ground.on_ground_eps and self.cfg.ground.enabled
 
     def bar_on_ground(self) -> bool:
         if not self.cfg.ground.enabled:
             return False
-        x = self._x
+        pz = self._x[_BAR_P][2]
+        nz = self._x[_BAR_N][2]
         half = 0.5 * self.cfg.bar_length
-        low = min(x[2] - half * abs(x[5]), x[2])
+        low = min(pz - half * abs(nz), pz)
         return low <= self.cfg.ground.on_ground_eps
 
     def contact_speeds(self) -> tuple[float, float, float]:
         """Speeds of the lowest point of the bar (its lower tip) and of each vehicle [m/s]."""
         x = self._x
+        _px, _py, _pz, nx, ny, nz, vx, vy, vz, wx, wy, wz = x[_BAR]
         half = 0.5 * self.cfg.bar_length
-        s = half if x[5] < 0 else -half  # the tip along +n is the lower one when n points down
+        s = half if nz < 0 else -half  # the tip along +n is the lower one when n points down
         # v_tip = v + w x (s n)
-        wx, wy, wz = x[9], x[10], x[11]
-        nx, ny, nz = s * x[3], s * x[4], s * x[5]
-        vx = x[6] + wy * nz - wz * ny
-        vy = x[7] + wz * nx - wx * nz
-        vz = x[8] + wx * ny - wy * nx
+        nx, ny, nz = s * nx, s * ny, s * nz
+        vx = vx + wy * nz - wz * ny
+        vy = vy + wz * nx - wx * nz
+        vz = vz + wx * ny - wy * nx
         out = [math.sqrt(vx * vx + vy * vy + vz * vz)]
         for i in (0, 1):
-            b = 12 + 12 * i + 3
-            out.append(math.sqrt(x[b] ** 2 + x[b + 1] ** 2 + x[b + 2] ** 2))
+            vix, viy, viz = x[_VEH_V[i]]
+            out.append(math.sqrt(vix**2 + viy**2 + viz**2))
         return out[0], out[1], out[2]
 
     def bar_truth(self) -> BarTruth:
         x = self._x
-        n = np.array(x[3:6])
+        n = np.array(x[_BAR_N])
         return BarTruth(
             t=self.t,
-            position=np.array(x[0:3]),
-            velocity=np.array(x[6:9]),
+            position=np.array(x[_BAR_P]),
+            velocity=np.array(x[_BAR_V]),
             axis=n,
-            angular_velocity=np.array(x[9:12]),
+            angular_velocity=np.array(x[_BAR_W]),
             attitude=bar_rotation(n),
             on_ground=self.bar_on_ground(),
         )
 
     def vehicle_attitude(self, i: int) -> FloatArray:
-        b = 12 + 12 * i
         x = self._x
-        return _rot_from_dir_yaw(x[b + 6], x[b + 7], x[b + 8], x[b + 9])
+        rx, ry, rz = x[_VEH_R[i]]
+        return _rot_from_dir_yaw(rx, ry, rz, x[_VEH_YAW[i]])
 
     def vehicle_truth(self, i: int) -> VehicleTruth:
-        b = 12 + 12 * i
         x = self._x
         R = self.vehicle_attitude(i)
         # Body rate: w = r x rdot + s r, s the spin about r from the yaw rate (see docs/sim.md).
         r = R[:, 2]
         rdot = np.array(self._rdot[i])
         yb = R[:, 1]
-        yaw = x[b + 9]
+        yaw = x[_VEH_YAW[i]]
         h = np.array([math.cos(yaw), math.sin(yaw), 0.0])
         hdot = self._yawdot[i] * np.array([-math.sin(yaw), math.cos(yaw), 0.0])
         wn = float(np.linalg.norm(np.cross(r, h)))
@@ -448,12 +465,12 @@ class World:
         w_world = np.cross(r, rdot) + s * r
         return VehicleTruth(
             t=self.t,
-            position=np.array(x[b : b + 3]),
-            velocity=np.array(x[b + 3 : b + 6]),
+            position=np.array(x[_VEH_P[i]]),
+            velocity=np.array(x[_VEH_V[i]]),
             attitude=R,
             angular_rate_body=R.T @ w_world,
             on_ground=self.vehicle_on_ground(i),
-            thrust_n=x[b + 10],
+            thrust_n=x[_VEH_F[i]],
         )
 
     def body_poses(self) -> tuple[BodyPose, BodyPose, BodyPose]:
@@ -461,12 +478,13 @@ class World:
         from flightapp.frames import rot_to_quat
 
         x = self._x
-        qb = rot_to_quat(bar_rotation(np.array(x[3:6])))
-        out = [BodyPose("bar", (x[0], x[1], x[2]), _q4(qb))]
+        qb = rot_to_quat(bar_rotation(np.array(x[_BAR_N])))
+        px, py, pz = x[_BAR_P]
+        out = [BodyPose("bar", (px, py, pz), _q4(qb))]
         for i in (0, 1):
-            b = 12 + 12 * i
             q = rot_to_quat(self.vehicle_attitude(i))
-            out.append(BodyPose(f"vehicle{i + 1}", (x[b], x[b + 1], x[b + 2]), _q4(q)))
+            pix, piy, piz = x[_VEH_P[i]]
+            out.append(BodyPose(f"vehicle{i + 1}", (pix, piy, piz), _q4(q)))
         return out[0], out[1], out[2]
 
     # ------------------------------------------------------------------ commands
@@ -515,23 +533,23 @@ class World:
         jx, jy, jz = impulse_n_s
         prm = self._prm
         if body is Body.BAR:
-            x[6] += jx / prm.m
-            x[7] += jy / prm.m
-            x[8] += jz / prm.m
+            vx, vy, vz = x[_BAR_V]
+            x[_BAR_V] = (vx + jx / prm.m, vy + jy / prm.m, vz + jz / prm.m)
             if at_d:
-                nx, ny, nz = x[3], x[4], x[5]
+                nx, ny, nz = x[_BAR_N]
+                wx, wy, wz = x[_BAR_W]
                 k = at_d / prm.J
                 # dw = d n x J_imp / J, projected orthogonal to n (automatically)
-                x[9] += k * (ny * jz - nz * jy)
-                x[10] += k * (nz * jx - nx * jz)
-                x[11] += k * (nx * jy - ny * jx)
+                x[_BAR_W] = (
+                    wx + k * (ny * jz - nz * jy),
+                    wy + k * (nz * jx - nx * jz),
+                    wz + k * (nx * jy - ny * jx),
+                )
         else:
             i = 0 if body is Body.VEHICLE1 else 1
             mi = prm.vehicles[i].mass
-            b = 12 + 12 * i
-            x[b + 3] += jx / mi
-            x[b + 4] += jy / mi
-            x[b + 5] += jz / mi
+            vix, viy, viz = x[_VEH_V[i]]
+            x[_VEH_V[i]] = (vix + jx / mi, viy + jy / mi, viz + jz / mi)
         self._velocity_projection()
 
     def break_cable(self, cable: int) -> None:
@@ -577,7 +595,7 @@ class World:
         f[k + 1] += fv[1]
         f[k + 2] += fv[2]
         if k == 0 and at_d:
-            nx, ny, nz = x[3], x[4], x[5]
+            nx, ny, nz = x[_BAR_N]
             tq[0] += at_d * (ny * fv[2] - nz * fv[1])
             tq[1] += at_d * (nz * fv[0] - nx * fv[2])
             tq[2] += at_d * (nx * fv[1] - ny * fv[0])
@@ -606,7 +624,7 @@ class World:
                 for vc in cfg.vehicles
             )
 
-        px, py, pz, nx, ny, nz, vx, vy, vz, wx, wy, wz = x[0:12]
+        px, py, pz, nx, ny, nz, vx, vy, vz, wx, wy, wz = x[_BAR]
 
         # --- external (non-cable) forces on the bar: gravity, drag, gusts, ground; torque about c.o.m.
         Fbx, Fby, Fbz = 0.0, 0.0, -m * g
@@ -651,17 +669,16 @@ class World:
         veh_f: list[tuple[float, float, float]] = []
         upd: list[tuple[float, float, float, float, float, bool]] = []  # rdot, yawdot, F_new, rest
         for i in (0, 1):
-            b = 12 + 12 * i
             vc = cfg.vehicles[i]
             cmd = self._veh[i]
             mi = prm.vehicles[i].mass
-            rx, ry, rz = x[b + 6], x[b + 7], x[b + 8]
+            _pix, _piy, piz, vix, viy, viz, rx, ry, rz, yaw, F_prod, _xi = x[_VEH_BLOCK[i]]
             if cmd.force_mode:
                 u0, u1, u2 = cmd.u
                 F = u0 * rx + u1 * ry + u2 * rz  # ubar = (u . r) r
                 Fnew = F
             else:
-                F = x[b + 10]
+                F = F_prod
                 Fnew = F + (cmd.f_cmd - F) * self._alpha[i]
             fx, fy, fz = F * rx, F * ry, F * rz - mi * g
             if cmd.armed:
@@ -670,23 +687,22 @@ class World:
                 dot = rx * dx_ + ry * dy_ + rz * dz_
                 k = vc.k_r
                 rdx, rdy, rdz = k * (dx_ - dot * rx), k * (dy_ - dot * ry), k * (dz_ - dot * rz)
-                ew = (cmd.yaw_d - x[b + 9] + math.pi) % (2 * math.pi) - math.pi
+                ew = (cmd.yaw_d - yaw + math.pi) % (2 * math.pi) - math.pi
                 ydot = vc.k_yaw * ew
             else:
                 rdx = rdy = rdz = ydot = 0.0
             if vc.drag:
-                vvx, vvy, vvz = x[b + 3], x[b + 4], x[b + 5]
-                fx -= vc.drag * (vvx - wind[0])
-                fy -= vc.drag * (vvy - wind[1])
-                fz -= vc.drag * (vvz - wind[2])
+                fx -= vc.drag * (vix - wind[0])
+                fy -= vc.drag * (viy - wind[1])
+                fz -= vc.drag * (viz - wind[2])
             if extra is not None:
                 fx += extra[3 + 3 * i]
                 fy += extra[4 + 3 * i]
                 fz += extra[5 + 3 * i]
             resting = False
             N = 0.0
-            if gcfg.enabled and x[b + 2] < 0.0:
-                N = -self._k_veh[i] * x[b + 2] - self._c_veh[i] * x[b + 5]
+            if gcfg.enabled and piz < 0.0:
+                N = -self._k_veh[i] * piz - self._c_veh[i] * viz
                 if N > 0.0:
                     fz += N
                     resting = True
@@ -708,11 +724,11 @@ class World:
             Ti = T[i]
             if Ti == 0.0:
                 continue
-            b = 12 + 12 * i
             di = prm.vehicles[i].d
-            qx = x[b] - px - di * nx
-            qy = x[b + 1] - py - di * ny
-            qz = x[b + 2] - pz - di * nz
+            pix, piy, piz = x[_VEH_P[i]]
+            qx = pix - px - di * nx
+            qy = piy - py - di * ny
+            qz = piz - pz - di * nz
             L = math.sqrt(qx * qx + qy * qy + qz * qz)
             ex, ey, ez = qx / L, qy / L, qz / L
             ax += Ti * ex / m
@@ -735,10 +751,10 @@ class World:
         wz += dwz * dt
         vveh: list[list[float]] = []
         for i in (0, 1):
-            b = 12 + 12 * i
             mi = prm.vehicles[i].mass
             fx, fy, fz = veh_f[i]
-            vv = [x[b + 3] + fx / mi * dt, x[b + 4] + fy / mi * dt, x[b + 5] + fz / mi * dt]
+            vix, viy, viz = x[_VEH_V[i]]
+            vv = [vix + fx / mi * dt, viy + fy / mi * dt, viz + fz / mi * dt]
             Ni = self._normal[i]
             if Ni > 0.0:
                 _friction_point(vv, mi, gcfg.friction * Ni * dt)
@@ -762,31 +778,36 @@ class World:
         nx, ny, nz = nx * inv, ny * inv, nz * inv
         wd = wx * nx + wy * ny + wz * nz
         wx, wy, wz = wx - wd * nx, wy - wd * ny, wz - wd * nz
-        x[0:12] = (px, py, pz, nx, ny, nz, vx, vy, vz, wx, wy, wz)
+        x[_BAR] = (px, py, pz, nx, ny, nz, vx, vy, vz, wx, wy, wz)
 
         for i in (0, 1):
-            b = 12 + 12 * i
             rdx, rdy, rdz, ydot, Fnew, resting = upd[i]
             vvx, vvy, vvz = vveh[i]
-            x[b + 3], x[b + 4], x[b + 5] = vvx, vvy, vvz
-            zi = x[b + 2]
-            x[b] += vvx * dt
-            x[b + 1] += vvy * dt
-            x[b + 2] = zi + vvz * dt
+            pix, piy, zi, _vix, _viy, _viz, rx, ry, rz, yaw, _F, xi = x[_VEH_BLOCK[i]]
             if resting:
                 # landing gear on the ground: the vehicle stays level (yaw still tracks)
                 rx, ry, rz = 0.0, 0.0, 1.0
                 rdx = rdy = rdz = 0.0
             else:
-                rx, ry, rz = x[b + 6] + rdx * dt, x[b + 7] + rdy * dt, x[b + 8] + rdz * dt
+                rx, ry, rz = rx + rdx * dt, ry + rdy * dt, rz + rdz * dt
                 inv = 1.0 / math.sqrt(rx * rx + ry * ry + rz * rz)
                 rx, ry, rz = rx * inv, ry * inv, rz * inv
-            x[b + 6], x[b + 7], x[b + 8] = rx, ry, rz
             self._rdot[i] = (rdx, rdy, rdz)
             self._yawdot[i] = ydot
-            x[b + 9] = (x[b + 9] + ydot * dt + math.pi) % (2 * math.pi) - math.pi
-            x[b + 10] = Fnew
-            x[b + 11] += (zi - self._h[i]) * dt  # eq. 8 (with the pre-step height: explicit)
+            x[_VEH_BLOCK[i]] = (
+                pix + vvx * dt,
+                piy + vvy * dt,
+                zi + vvz * dt,
+                vvx,
+                vvy,
+                vvz,
+                rx,
+                ry,
+                rz,
+                (yaw + ydot * dt + math.pi) % (2 * math.pi) - math.pi,
+                Fnew,
+                xi + (zi - self._h[i]) * dt,  # eq. 8 (with the pre-step height: explicit)
+            )
 
         self.t = t + dt
         self._project(True)
@@ -814,7 +835,7 @@ class World:
             return 0.0, 0.0
         prm = self._prm
         m, J = prm.m, prm.J
-        px, py, pz, nx, ny, nz, vx, vy, vz, wx, wy, wz = x[0:12]
+        px, py, pz, nx, ny, nz, vx, vy, vz, wx, wy, wz = x[_BAR]
         Fbx, Fby, Fbz = Fb
         # (tau x n) / J
         tnx = (tq[1] * nz - tq[2] * ny) / J
@@ -830,16 +851,16 @@ class World:
                 e.append((0.0, 0.0, 0.0))
                 a.append((0.0, 0.0, 0.0))
                 continue
-            b = 12 + 12 * i
             di, li, mi = vp.d, vp.cable_length, vp.mass
-            qx = x[b] - px - di * nx
-            qy = x[b + 1] - py - di * ny
-            qz = x[b + 2] - pz - di * nz
+            pix, piy, piz, vix, viy, viz = x[_VEH_PV[i]]
+            qx = pix - px - di * nx
+            qy = piy - py - di * ny
+            qz = piz - pz - di * nz
             L = math.sqrt(qx * qx + qy * qy + qz * qz)
             ex, ey, ez = qx / L, qy / L, qz / L
-            rx = x[b + 3] - vx - di * wnx
-            ry = x[b + 4] - vy - di * wny
-            rz = x[b + 5] - vz - di * wnz
+            rx = vix - vx - di * wnx
+            ry = viy - vy - di * wny
+            rz = viz - vz - di * wnz
             fx, fy, fz = veh_f[i]
             en = ex * nx + ey * ny + ez * nz
             rhs[i] = (
@@ -873,9 +894,6 @@ class World:
                 return 0.0, 0.0
         return T1, T2
 
-    def _position_projection(self) -> None:
-        self._project(True)
-
     def _velocity_projection(self) -> None:
         self._project(False)
 
@@ -894,7 +912,7 @@ class World:
         x = self._x
         prm = self._prm
         m, J = prm.m, prm.J
-        px, py, pz, nx, ny, nz, vx, vy, vz, wx, wy, wz = x[0:12]
+        px, py, pz, nx, ny, nz, vx, vy, vz, wx, wy, wz = x[_BAR]
         wnx = wy * nz - wz * ny
         wny = wz * nx - wx * nz
         wnz = wx * ny - wy * nx
@@ -907,10 +925,10 @@ class World:
             if broken[i] or not (taut[i] or positions):
                 continue
             vp = prm.vehicles[i]
-            b = 12 + 12 * i
             di = vp.d
             ax_, ay_, az_ = px + di * nx, py + di * ny, pz + di * nz
-            qx, qy, qz = x[b] - ax_, x[b + 1] - ay_, x[b + 2] - az_
+            pix, piy, piz, vix, viy, viz = x[_VEH_PV[i]]
+            qx, qy, qz = pix - ax_, piy - ay_, piz - az_
             L = math.sqrt(qx * qx + qy * qy + qz * qz)
             if L == 0.0:
                 continue
@@ -921,11 +939,9 @@ class World:
                     if li > L:
                         continue
                     taut[i] = True
-                x[b], x[b + 1], x[b + 2] = ax_ + li * ex, ay_ + li * ey, az_ + li * ez
+                x[_VEH_P[i]] = (ax_ + li * ex, ay_ + li * ey, az_ + li * ez)
             si = (
-                ex * (x[b + 3] - vx - di * wnx)
-                + ey * (x[b + 4] - vy - di * wny)
-                + ez * (x[b + 5] - vz - di * wnz)
+                ex * (vix - vx - di * wnx) + ey * (viy - vy - di * wny) + ez * (viz - vz - di * wnz)
             )
             if si < -eps:
                 taut[i] = False
@@ -954,20 +970,22 @@ class World:
             li = lam[i]
             if not taut[i] or li == 0.0:
                 continue
-            b = 12 + 12 * i
             mi = prm.vehicles[i].mass
             ex, ey, ez = e[i]
-            x[b + 3] -= li * ex / mi
-            x[b + 4] -= li * ey / mi
-            x[b + 5] -= li * ez / mi
-            x[6] += li * ex / m
-            x[7] += li * ey / m
-            x[8] += li * ez / m
+            vix, viy, viz = x[_VEH_V[i]]
+            x[_VEH_V[i]] = (vix - li * ex / mi, viy - li * ey / mi, viz - li * ez / mi)
+            # the impulse's reaction on the bar, read back from x: the other cable's is in it
+            vx, vy, vz, wx, wy, wz = x[_BAR_VW]
             kw = prm.vehicles[i].d * li / J
             ai = a[i]
-            x[9] += kw * ai[0]
-            x[10] += kw * ai[1]
-            x[11] += kw * ai[2]
+            x[_BAR_VW] = (
+                vx + li * ex / m,
+                vy + li * ey / m,
+                vz + li * ez / m,
+                wx + kw * ai[0],
+                wy + kw * ai[1],
+                wz + kw * ai[2],
+            )
 
 
 def _friction_point(v: list[float], mass: float, p_max: float) -> None:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import asyncio
 import functools
 import hashlib
-import hmac
 import logging
 import struct
 import time
@@ -37,9 +36,11 @@ from flightapp.links.base import (
 )
 from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
+from flightapp.mavlink.datagram import parse_datagram
 from flightapp.mavlink.modes import (
     decode_param_value,
 )
+from flightapp.mavlink.signing import check_signature_first, signing_timestamp
 from flightapp.mavlink.udp import UdpEndpoint
 from flightapp.mavlink.url import parse_udp_url
 
@@ -78,31 +79,6 @@ TELEMETRY_RATES_HZ = {
 }
 
 
-_SIGN_TIMESTAMP = struct.Struct("<IH")  # 48-bit timestamp, 10 us units since 2015-01-01
-
-
-def check_signature_first(mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
-    """pymavlink's MAVLink.check_signature with the order fixed: the signature is verified before
-    the stream's timestamp is recorded. pymavlink records it first, so one forged frame (no key
-    needed: any signature) claiming the autopilot's stream with a far-future timestamp made every
-    genuine frame after it "old" and locked the link out for good (found by fuzzing)."""
-    sg = mav.signing
-    digest = hashlib.sha256(sg.secret_key + bytes(msgbuf[:-6])).digest()[:6]
-    if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
-        return False
-    tlow, thigh = _SIGN_TIMESTAMP.unpack(msgbuf[-12:-6])
-    timestamp = tlow + (thigh << 32)
-    stream = (msgbuf[-13], src_system, src_component)
-    last = sg.stream_timestamps.get(stream)
-    if last is not None and timestamp <= last:
-        return False  # a replay
-    if last is None and timestamp + 6000 * 1000 < sg.timestamp:
-        return False  # a new stream more than a minute behind our clock
-    sg.stream_timestamps[stream] = timestamp
-    sg.timestamp = max(sg.timestamp, timestamp)
-    return True
-
-
 class PymavlinkLink(CommandLongActions):
     def __init__(
         self,
@@ -127,8 +103,7 @@ class PymavlinkLink(CommandLongActions):
             sg.secret_key = settings.signing_key
             sg.sign_outgoing = True
             sg.link_id = 0
-            # 10 us units since 2015-01-01, as the MAVLink signing spec asks
-            sg.timestamp = int((unix_time() - 1420070400) * 1e5)
+            sg.timestamp = signing_timestamp(unix_time())
             sg.allow_unsigned_callback = None
             self._mav.check_signature = functools.partial(check_signature_first, self._mav)
         self._ep = UdpEndpoint(parse_udp_url(settings.url), self._on_datagram)
@@ -195,14 +170,8 @@ class PymavlinkLink(CommandLongActions):
 
     # -- receive ---------------------------------------------------------------------------
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        # UDP: a datagram holds whole packets. A truncated one must not leave bytes in the parser
-        # that swallow the next datagram's valid packet (found by fuzzing): start clean each time.
-        mav = self._mav
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         try:
-            msgs = mav.parse_buffer(data) or []
+            msgs = parse_datagram(self._mav, data)
         except Exception:
             self.counters.rx_bad += 1
             return

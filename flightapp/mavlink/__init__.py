@@ -1,1 +1,2 @@
-"""MAVLink plumbing shared by the flight links: URLs, UDP endpoints, autopilot mode tables."""
+"""MAVLink plumbing shared by the flight links and the SITL mock autopilots: URLs, UDP endpoints and
+free ports, autopilot mode tables, signing."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import socket
 from collections.abc import Callable
 
 from flightapp.mavlink.url import UdpUrl
@@ -78,3 +79,11 @@ class UdpEndpoint:
         if self._transport is not None:
             self._transport.close()
             self._transport = None
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port that is free on `host` right now, chosen by the OS (for a peer that must be told
+    a port before it binds; a race with other binders remains, as with any such helper)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])

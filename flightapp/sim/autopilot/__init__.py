@@ -1,11 +1,7 @@
 """Mock autopilots for the SITL world: MAVLink 2 over UDP, PX4 or ArduCopter flavour."""
 
-from flightapp.sim.autopilot.base import (
-    AutopilotConfig,
-    BatteryConfig,
-    Counters,
-    MockAutopilot,
-)
+from flightapp.sim.autopilot.battery import BatteryConfig
+from flightapp.sim.autopilot.config import AutopilotConfig, Counters
 from flightapp.sim.autopilot.faults import (
     DropLink,
     Fault,
@@ -15,6 +11,7 @@ from flightapp.sim.autopilot.faults import (
     RejectOffboard,
     fault_from_dict,
 )
+from flightapp.sim.autopilot.mock import MockAutopilot
 from flightapp.sim.autopilot.transport import LinkConfig, ardupilot_sitl_links, px4_sitl_links
 
 __all__ = [

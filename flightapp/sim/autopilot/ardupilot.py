@@ -3,15 +3,19 @@ GUID_TIMEOUT, SET_ATTITUDE_TARGET thrust as climb rate unless GUID_OPTIONS bit 3
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from flightapp.sim.autopilot.flavour import ArmRefusal, Behaviour, Flavour, Mode
-from flightapp.sim.autopilot.params import ParamDef, ParamEncoding, ardupilot_params
-
-if TYPE_CHECKING:
-    from flightapp.sim.autopilot.base import MockAutopilot
+from flightapp.sim.autopilot.flavour import (
+    ArmRefusal,
+    Behaviour,
+    ClimbRate,
+    Flavour,
+    Mode,
+    VehicleControl,
+    VehicleView,
+)
+from flightapp.sim.autopilot.params import ParamDef, ParamEncoding, ParamStore, ardupilot_params
+from flightapp.sim.autopilot.transport import LinkConfig, ardupilot_sitl_links
 
 M = mavlink
 
@@ -55,12 +59,17 @@ class ArduPilotFlavour(Flavour):
     flight_sw_version = (4 << 24) | (5 << 16) | (0 << 8) | 255  # Copter 4.5.0 official
     mode_refused_result = M.MAV_RESULT_FAILED
     arm_refused_result = M.MAV_RESULT_FAILED
+    takeoff_refused_result = M.MAV_RESULT_FAILED
+    set_mode_ack_command = M.MAVLINK_MSG_ID_SET_MODE  # ArduPilot: command = the message id (11)
+    land_complete_text = "Land complete, disarming"
+    auto_disarm_text = "Auto disarmed"
+    disarm_denied_text = "Disarm: vehicle flying (use force)"
 
     def params(self, system_id: int) -> list[ParamDef]:
         return ardupilot_params(system_id)
 
-    def modes(self) -> list[Mode]:
-        return list(_BY_NUMBER.values())
+    def sitl_links(self, instance: int) -> list[LinkConfig]:
+        return ardupilot_sitl_links(instance)
 
     def initial_mode(self) -> Mode:
         return STABILIZE
@@ -94,7 +103,7 @@ class ArduPilotFlavour(Flavour):
         }
         return {k: 1.0 / v for k, v in hz.items()}
 
-    def mode_change_refusal(self, ap: MockAutopilot, mode: Mode) -> str | None:
+    def mode_change_refusal(self, ap: VehicleView, mode: Mode) -> str | None:
         if (
             mode.custom_mode in (GUIDED.custom_mode, GUIDED_NOGPS.custom_mode)
             and ap.reject_offboard
@@ -104,7 +113,7 @@ class ArduPilotFlavour(Flavour):
             return f"Mode change to {mode.name} failed: requires position"
         return None
 
-    def arm_refusal(self, ap: MockAutopilot) -> ArmRefusal | None:
+    def arm_refusal(self, ap: VehicleView) -> ArmRefusal | None:
         f = M.MAV_RESULT_FAILED
         if not ap.mode.armable:
             return ArmRefusal(f, "Arm: Mode not armable")
@@ -122,24 +131,24 @@ class ArduPilotFlavour(Flavour):
             return ArmRefusal(f, "PreArm: Battery 1 below minimum arming voltage")
         return None
 
-    def tick(self, ap: MockAutopilot, now: float) -> None:
+    def tick(self, ap: VehicleControl, now: float) -> None:
         # GUID_TIMEOUT: without a fresh attitude target, level attitude and zero climb rate
         if (
             ap.mode.behaviour is Behaviour.ATTITUDE
             and ap.attitude_target is not None
             and now - ap.attitude_target.t > ap.params.get("GUID_TIMEOUT")
         ):
-            ap.attitude_target = None
+            ap.drop_attitude_target()
         self._gcs_failsafe(ap, now)
         if ap.armed and ap.mode.needs_position and not ap.estimate_valid():
-            ap.in_failsafe = True
+            ap.enter_failsafe()
             ap.statustext(M.MAV_SEVERITY_CRITICAL, "EKF Failsafe: changed to LAND Mode")
             ap.set_mode(LAND, "EKF failsafe")
 
-    def gcs_system_id(self, ap: MockAutopilot) -> int | None:
-        return ap.params.get_int("SYSID_MYGCS")
+    def gcs_system_id(self, params: ParamStore) -> int | None:
+        return params.get_int("SYSID_MYGCS")
 
-    def _gcs_failsafe(self, ap: MockAutopilot, now: float) -> None:
+    def _gcs_failsafe(self, ap: VehicleControl, now: float) -> None:
         """ArduCopter's GCS failsafe: armed and flying, no HEARTBEAT from SYSID_MYGCS for
         FS_GCS_TIMEOUT after one had been heard: FS_GCS_ENABLE's action (5 = Land)."""
         action = ap.params.get_int("FS_GCS_ENABLE")
@@ -151,31 +160,27 @@ class ArduPilotFlavour(Flavour):
         land = action in (4, 5, 7)  # 4 SmartRTL or Land, 5 Land, 7 Brake or Land: no SmartRTL path
         ap.statustext(M.MAV_SEVERITY_CRITICAL, "GCS Failsafe")
         ap.set_mode(LAND if land or not ap.estimate_valid() else RTL, "GCS failsafe")
-        ap.in_failsafe = True
+        ap.enter_failsafe()
 
-    def attitude_throttle(
-        self, ap: MockAutopilot, thrust: float, tilt_cos: float, dt: float
-    ) -> float:
-        if ap.params.get_int("GUID_OPTIONS") & GUID_OPTIONS_THRUST_AS_THRUST:
-            return min(1.0, max(0.0, thrust))
+    def attitude_throttle(self, params: ParamStore, thrust: float) -> float | ClimbRate:
         t = min(1.0, max(0.0, thrust))
+        if params.get_int("GUID_OPTIONS") & GUID_OPTIONS_THRUST_AS_THRUST:
+            return t
+        # 0.5 holds the height; 1 climbs at WPNAV_SPEED_UP, 0 descends at WPNAV_SPEED_DN
         if t >= 0.5:
-            climb = (t - 0.5) * 2.0 * ap.params.get("WPNAV_SPEED_UP") / 100.0
-        else:
-            climb = -(0.5 - t) * 2.0 * ap.params.get("WPNAV_SPEED_DN") / 100.0
-        return ap.climb_rate_throttle(climb, tilt_cos, dt)
+            return ClimbRate((t - 0.5) * 2.0 * params.get("WPNAV_SPEED_UP") / 100.0)
+        return ClimbRate(-(0.5 - t) * 2.0 * params.get("WPNAV_SPEED_DN") / 100.0)
 
-    def on_attitude_target(self, ap: MockAutopilot) -> bool:
+    def on_attitude_target(self, ap: VehicleControl) -> bool:
         if ap.mode.custom_mode == GUIDED_NOGPS.custom_mode:
             return True
         if ap.mode.custom_mode == GUIDED.custom_mode and ap.mode.behaviour is not Behaviour.TAKEOFF:
             if ap.mode is not GUIDED_ANGLE:
                 ap.set_mode(GUIDED_ANGLE, "guided angle target")
             return True
-        ap.attitude_target = None  # ignored outside guided modes
-        return False
+        return False  # ignored outside guided modes
 
-    def on_position_target(self, ap: MockAutopilot) -> bool:
+    def on_position_target(self, ap: VehicleControl) -> bool:
         if (
             ap.mode.custom_mode == GUIDED.custom_mode
             and ap.estimate_valid()
@@ -184,7 +189,6 @@ class ArduPilotFlavour(Flavour):
             if ap.mode is not GUIDED_PV:
                 ap.set_mode(GUIDED_PV, "guided position target")
             return True
-        ap.position_target = None
         return False
 
     def hold_mode(self) -> Mode:
@@ -196,20 +200,29 @@ class ArduPilotFlavour(Flavour):
     def rtl_mode(self) -> Mode:
         return RTL
 
-    def takeoff_mode(self, ap: MockAutopilot) -> Mode | None:
+    def takeoff_mode(self, ap: VehicleView) -> Mode | None:
         return TAKEOFF if ap.mode.custom_mode == GUIDED.custom_mode else None
 
-    def after_takeoff_mode(self, ap: MockAutopilot) -> Mode:
+    def after_takeoff_mode(self, ap: VehicleView) -> Mode:
         return GUIDED
 
     def pilot_mode(self) -> Mode:
         return LOITER
 
-    def hover_throttle(self, ap: MockAutopilot) -> float:
-        return ap.params.get("MOT_THST_HOVER")
+    def uses_vision_position(self, params: ParamStore) -> bool:
+        return params.get_int("VISO_TYPE") != 0
 
-    def land_speed(self, ap: MockAutopilot) -> float:
-        return ap.params.get("LAND_SPEED") / 100.0
+    def land_disarm_delay(self, params: ParamStore) -> float:
+        return 1.0  # ArduCopter's land detector disarms about a second after touchdown
 
-    def takeoff_alt(self, ap: MockAutopilot, requested: float) -> float:
+    def auto_disarm_delay(self, params: ParamStore, took_off: bool) -> float:
+        return float(params.get("DISARM_DELAY"))
+
+    def hover_throttle(self, params: ParamStore) -> float:
+        return params.get("MOT_THST_HOVER")
+
+    def land_speed(self, params: ParamStore) -> float:
+        return params.get("LAND_SPEED") / 100.0
+
+    def takeoff_alt(self, params: ParamStore, requested: float) -> float:
         return requested if requested == requested and requested > 0 else 2.5

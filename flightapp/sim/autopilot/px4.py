@@ -3,15 +3,19 @@ COM_OF_LOSS_T / COM_OBL_RC_ACT / COM_FAIL_ACT_T failsafe, bytewise parameter enc
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from flightapp.sim.autopilot.flavour import ArmRefusal, Behaviour, Flavour, Mode
-from flightapp.sim.autopilot.params import ParamDef, ParamEncoding, px4_params
-
-if TYPE_CHECKING:
-    from flightapp.sim.autopilot.base import MockAutopilot
+from flightapp.sim.autopilot.flavour import (
+    ArmRefusal,
+    Behaviour,
+    ClimbRate,
+    Flavour,
+    Mode,
+    VehicleControl,
+    VehicleView,
+)
+from flightapp.sim.autopilot.params import ParamDef, ParamEncoding, ParamStore, px4_params
+from flightapp.sim.autopilot.transport import LinkConfig, px4_sitl_links
 
 M = mavlink
 
@@ -81,20 +85,25 @@ class Px4Flavour(Flavour):
     vendor_id = 0x26AC  # 3DR (PX4 SITL reports a board vendor; informational)
     mode_refused_result = M.MAV_RESULT_DENIED
     arm_refused_result = M.MAV_RESULT_DENIED
+    takeoff_refused_result = M.MAV_RESULT_DENIED
+    set_mode_ack_command = M.MAV_CMD_DO_SET_MODE  # PX4 acks a SET_MODE message as DO_SET_MODE
+    land_complete_text = "Landing detected"
+    auto_disarm_text = "Disarmed by auto preflight disarming"
+    disarm_denied_text = "Disarming denied: not landed"
 
     def params(self, system_id: int) -> list[ParamDef]:
         return px4_params(system_id)
 
-    def modes(self) -> list[Mode]:
-        return [*_BY_CUSTOM.values(), OFFBOARD_ATT, OFFBOARD_PV]
+    def sitl_links(self, instance: int) -> list[LinkConfig]:
+        return px4_sitl_links(instance)
 
     def initial_mode(self) -> Mode:
         return HOLD
 
-    def resolve_mode(self, ap: MockAutopilot, mode: Mode) -> Mode:
+    def resolve_mode(self, ap: VehicleView, mode: Mode) -> Mode:
         return self._offboard(ap) if mode.custom_mode == OFFBOARD_ATT.custom_mode else mode
 
-    def _offboard(self, ap: MockAutopilot) -> Mode:
+    def _offboard(self, ap: VehicleView) -> Mode:
         return OFFBOARD_PV if ap.last_setpoint_kind == "pv" else OFFBOARD_ATT
 
     def mode_from_command(self, base_mode: int, main: int, sub: int) -> Mode | None:
@@ -152,7 +161,7 @@ class Px4Flavour(Flavour):
             }
         return {k: 1.0 / v for k, v in hz.items()}
 
-    def _mode_unavailable(self, ap: MockAutopilot, mode: Mode) -> str | None:
+    def _mode_unavailable(self, ap: VehicleView, mode: Mode) -> str | None:
         if mode.needs_rc and not ap.rc_present:
             return "no manual control input"
         if mode.behaviour is Behaviour.ATTITUDE or mode.custom_mode == OFFBOARD_ATT.custom_mode:
@@ -167,11 +176,11 @@ class Px4Flavour(Flavour):
             return "no mission available"
         return None
 
-    def mode_change_refusal(self, ap: MockAutopilot, mode: Mode) -> str | None:
+    def mode_change_refusal(self, ap: VehicleView, mode: Mode) -> str | None:
         why = self._mode_unavailable(ap, mode)
         return None if why is None else f"Switching to {mode.name} is currently not possible: {why}"
 
-    def arm_refusal(self, ap: MockAutopilot) -> ArmRefusal | None:
+    def arm_refusal(self, ap: VehicleView) -> ArmRefusal | None:
         d = M.MAV_RESULT_DENIED
         if not ap.landed:
             return ArmRefusal(d, "Arming denied: vehicle not landed")
@@ -184,16 +193,16 @@ class Px4Flavour(Flavour):
             return ArmRefusal(d, f"Arming denied: {why}")
         return None
 
-    def tick(self, ap: MockAutopilot, now: float) -> None:
+    def tick(self, ap: VehicleControl, now: float) -> None:
         main, _ = decode_px4_custom_mode(ap.mode.custom_mode)
         if main == MAIN_OFFBOARD:
             if ap.setpoint_age() > ap.params.get("COM_OF_LOSS_T"):
-                ap.in_failsafe = True
+                ap.enter_failsafe()
                 delay = ap.params.get("COM_FAIL_ACT_T")
                 ap.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe activated: no offboard signal")
                 if delay > 0:
                     ap.set_mode(HOLD if ap.estimate_valid() else LAND, "offboard lost (delay)")
-                    ap.failsafe_action_at = now + delay
+                    ap.schedule_failsafe_action(now + delay)
                 else:
                     self._offboard_loss_action(ap)
                 return
@@ -201,19 +210,19 @@ class Px4Flavour(Flavour):
             if want is not ap.mode and not (want.needs_position and not ap.estimate_valid()):
                 ap.set_mode(want, "setpoint type changed")
         if ap.failsafe_action_at is not None and now >= ap.failsafe_action_at:
-            ap.failsafe_action_at = None
+            ap.schedule_failsafe_action(None)
             self._offboard_loss_action(ap)
         if ap.armed and ap.mode.needs_position and not ap.estimate_valid():
-            ap.in_failsafe = True
+            ap.enter_failsafe()
             ap.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe activated: no local position, Land")
             ap.set_mode(LAND, "position lost")
 
-    def _offboard_loss_action(self, ap: MockAutopilot) -> None:
+    def _offboard_loss_action(self, ap: VehicleControl) -> None:
         act = ap.params.get_int("COM_OBL_RC_ACT")
         pos = ap.estimate_valid()
         hold = HOLD if pos else LAND
         if act in (6, 7):
-            ap._disarm_now("offboard loss: " + ("terminate" if act == 6 else "disarm"))
+            ap.disarm_now("offboard loss: " + ("terminate" if act == 6 else "disarm"))
             return
         target = {
             0: POSCTL if ap.rc_present and pos else hold,
@@ -225,15 +234,13 @@ class Px4Flavour(Flavour):
         }.get(act, hold)
         ap.set_mode(target, f"offboard loss action {act}")
 
-    def attitude_throttle(
-        self, ap: MockAutopilot, thrust: float, tilt_cos: float, dt: float
-    ) -> float:
+    def attitude_throttle(self, params: ParamStore, thrust: float) -> float | ClimbRate:
         return min(1.0, max(0.0, thrust))  # PX4: normalized collective thrust
 
-    def on_attitude_target(self, ap: MockAutopilot) -> bool:
+    def on_attitude_target(self, ap: VehicleControl) -> bool:
         return True  # PX4 keeps the latest setpoint in any mode (used in OFFBOARD)
 
-    def on_position_target(self, ap: MockAutopilot) -> bool:
+    def on_position_target(self, ap: VehicleControl) -> bool:
         return True
 
     def hold_mode(self) -> Mode:
@@ -245,20 +252,29 @@ class Px4Flavour(Flavour):
     def rtl_mode(self) -> Mode:
         return RTL
 
-    def takeoff_mode(self, ap: MockAutopilot) -> Mode | None:
+    def takeoff_mode(self, ap: VehicleView) -> Mode | None:
         return TAKEOFF
 
-    def after_takeoff_mode(self, ap: MockAutopilot) -> Mode:
+    def after_takeoff_mode(self, ap: VehicleView) -> Mode:
         return HOLD
 
     def pilot_mode(self) -> Mode:
         return POSCTL
 
-    def hover_throttle(self, ap: MockAutopilot) -> float:
-        return ap.params.get("MPC_THR_HOVER")
+    def uses_vision_position(self, params: ParamStore) -> bool:
+        return bool(params.get_int("EKF2_EV_CTRL") & 0b11)  # horizontal or vertical position
 
-    def land_speed(self, ap: MockAutopilot) -> float:
-        return ap.params.get("MPC_LAND_SPEED")
+    def land_disarm_delay(self, params: ParamStore) -> float:
+        return params.get("COM_DISARM_LAND")
 
-    def takeoff_alt(self, ap: MockAutopilot, requested: float) -> float:
-        return ap.params.get("MIS_TAKEOFF_ALT")  # param7 is AMSL in PX4; the mock has no AMSL
+    def auto_disarm_delay(self, params: ParamStore, took_off: bool) -> float:
+        return params.get("COM_DISARM_LAND") if took_off else params.get("COM_DISARM_PRFLT")
+
+    def hover_throttle(self, params: ParamStore) -> float:
+        return params.get("MPC_THR_HOVER")
+
+    def land_speed(self, params: ParamStore) -> float:
+        return params.get("MPC_LAND_SPEED")
+
+    def takeoff_alt(self, params: ParamStore, requested: float) -> float:
+        return params.get("MIS_TAKEOFF_ALT")  # param7 is AMSL in PX4; the mock has no AMSL

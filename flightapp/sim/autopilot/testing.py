@@ -1,7 +1,8 @@
 """Helpers for driving a mock autopilot in tests and small scripts (no physics engine needed):
 - step_on_clock: step a FreeVehicle (or any `step(dt)` object) following a Clock;
 - VisionFeeder: a stand-in mocap emitter sending VISION_POSITION_ESTIMATE from the truth;
-- MavClient: a minimal asyncio pymavlink client (a "GCS" / companion) on a UDP socket.
+- MavClient: a minimal asyncio pymavlink client (a "GCS" / companion) on a UDP socket;
+- free_udp_port (flightapp.mavlink.udp's, here for the tests that import it from here).
 """
 
 from __future__ import annotations
@@ -9,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import socket
 import time
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -20,7 +20,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from flightapp.clock import Clock
 from flightapp.frames import enu_to_ned, euler_zyx_from_rot, rot_enu_flu_to_ned_frd
-from flightapp.sim.autopilot.base import AutopilotConfig, MockAutopilot
+from flightapp.mavlink.udp import free_udp_port as free_udp_port
+from flightapp.sim.autopilot.config import AutopilotConfig
+from flightapp.sim.autopilot.mock import MockAutopilot
 from flightapp.sim.autopilot.transport import LinkConfig
 from flightapp.sim.free_vehicle import FreeVehicle, FreeVehicleParams
 from flightapp.sim.interfaces import VehiclePort
@@ -48,13 +50,6 @@ async def step_on_clock(
         if n == 2000:  # falling behind: drop the backlog rather than spiral
             t_sim = now
         await asyncio.sleep(wall_poll_s)  # wall pacing of this helper only
-
-
-def free_udp_port() -> int:
-    """A currently free UDP port on 127.0.0.1 (for clients that must be told a port)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class _ClientProtocol(asyncio.DatagramProtocol):

@@ -54,10 +54,6 @@ class Body(StrEnum):
     VEHICLE2 = "vehicle2"
 
 
-def vehicle_body(i: int) -> Body:
-    return (Body.VEHICLE1, Body.VEHICLE2)[i]
-
-
 # ----------------------------------------------------------------------------------------------
 # Configuration
 # ----------------------------------------------------------------------------------------------
@@ -309,7 +305,6 @@ class World:
         self._taut = [False, False]
         self._T = [0.0, 0.0]
         self._normal = [0.0, 0.0]  # vehicle ground normal force
-        self._bar_normal = 0.0
         self._rdot = [(0.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
         self._yawdot = [0.0, 0.0]
         self._rng = random.Random(config.seed)
@@ -647,7 +642,6 @@ class World:
         wny = wz * nx - wx * nz
         wnz = wx * ny - wy * nx
         gcfg = cfg.ground
-        bar_normal = 0.0
         contacts: list[tuple[float, float]] = []  # (d along n, normal force) of the bar contacts
         if gcfg.enabled:
             half = 0.5 * cfg.bar_length
@@ -657,13 +651,11 @@ class World:
                 if cz < 0.0:
                     N = -kb * cz - cb * (vz + dk * wnz)
                     if N > 0.0:
-                        bar_normal += N
                         contacts.append((dk, N))
                         Fbz += N
                         if dk:
                             tqx += dk * ny * N
                             tqy -= dk * nx * N
-        self._bar_normal = bar_normal
 
         # --- vehicles: produced thrust, attitude loop (eq. 7), yaw, external forces
         veh_f: list[tuple[float, float, float]] = []

@@ -145,9 +145,6 @@ class Vehicle:
     def drop_attitude_target(self) -> None:
         self.attitude_target = None
 
-    def drop_position_target(self) -> None:
-        self.position_target = None
-
     def disarm_now(self, why: str) -> None:
         if self.armed:
             log.info("sys %d: disarmed (%s)", self.sysid, why)

@@ -92,6 +92,13 @@ class Endpoint:
         self._drop_links: set[str] | None = None  # None: all links
 
     # ------------------------------------------------------------------ links
+    def make_link(self, cfg: LinkConfig) -> UdpLink:
+        """A link feeding this endpoint's receive queue (a full queue drops, counted)."""
+        return UdpLink(cfg, self.rx_queue, self._queue_full)
+
+    def _queue_full(self) -> None:
+        self.counters.rx_dropped_queue_full += 1
+
     def add_link(self, index: int, link: UdpLink) -> None:
         tx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
         rx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)

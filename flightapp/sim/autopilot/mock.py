@@ -35,7 +35,6 @@ from flightapp.sim.autopilot.flavour import Flavour, Mode
 from flightapp.sim.autopilot.params import ParamStore
 from flightapp.sim.autopilot.px4 import Px4Flavour
 from flightapp.sim.autopilot.setpoints import AttitudeTarget, PositionTarget, VisionEstimate
-from flightapp.sim.autopilot.transport import UdpLink
 from flightapp.sim.autopilot.vehicle import Vehicle
 from flightapp.sim.interfaces import ActuatorCommand, VehiclePort
 
@@ -171,7 +170,7 @@ class MockAutopilot:
         ep = self.endpoint
         try:
             for i, cfg in enumerate(self._link_configs):
-                link = UdpLink(cfg, ep.rx_queue)
+                link = ep.make_link(cfg)
                 await link.open()
                 ep.add_link(i, link)
             self.vehicle.reset()
@@ -193,7 +192,7 @@ class MockAutopilot:
         """Set up the links' codecs without sockets (for feeding handle_datagram directly in
         tests and fuzzers; nothing is sent)."""
         for i, cfg in enumerate(self._link_configs):
-            self.endpoint.add_link(i, UdpLink(cfg, self.endpoint.rx_queue))
+            self.endpoint.add_link(i, self.endpoint.make_link(cfg))
 
     async def _control_loop(self) -> None:
         period = 1.0 / self.config.control_rate_hz

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 log = logging.getLogger(__name__)
@@ -47,9 +48,15 @@ class _Protocol(asyncio.DatagramProtocol):
 
 
 class UdpLink:
-    def __init__(self, config: LinkConfig, rx_queue: asyncio.Queue[Datagram]) -> None:
+    def __init__(
+        self,
+        config: LinkConfig,
+        rx_queue: asyncio.Queue[Datagram],
+        on_queue_full: Callable[[], None] | None = None,
+    ) -> None:
         self.config = config
         self._rx = rx_queue
+        self._on_queue_full = on_queue_full
         self._transport: asyncio.DatagramTransport | None = None
         self.remote: tuple[str, int] = (config.remote_host, config.remote_port)
         self.heard_from: tuple[str, int] | None = None
@@ -80,6 +87,8 @@ class UdpLink:
             self._rx.put_nowait(Datagram(self.config.name, bytes(data), addr))
         except asyncio.QueueFull:
             self.rx_dropped_queue_full += 1
+            if self._on_queue_full is not None:
+                self._on_queue_full()
 
     def send(self, data: bytes) -> None:
         if self._transport is None or self._transport.is_closing():

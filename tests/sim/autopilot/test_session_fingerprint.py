@@ -13,6 +13,7 @@ behaviour change), with
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import json
 import math
@@ -50,7 +51,7 @@ class RecordingLink(UdpLink):
     """A link without a socket that records what is sent on it."""
 
     def __init__(self, link: UdpLink, out: list[tuple[str, str]]) -> None:
-        super().__init__(link.config, link._rx)
+        super().__init__(link.config, asyncio.Queue())  # receives nothing: fed by handle_datagram
         self._out = out
 
     def send(self, data: bytes) -> None:
@@ -194,6 +195,6 @@ def test_session_unchanged(flavour: str, monkeypatch: pytest.MonkeyPatch) -> Non
 if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
         sys.exit("usage: python tests/sim/autopilot/test_session_fingerprint.py --write")
-    time.time = lambda: UNIX_TIME  # type: ignore[assignment]
+    time.time = lambda: UNIX_TIME
     DATA.write_text(json.dumps({f: session(f) for f in ("px4", "ardupilot")}, indent=1) + "\n")
     print(f"wrote {DATA}")

@@ -233,7 +233,8 @@ def test_an_operator_mode_change_ends_a_failsafe() -> None:
     s.run(2.0, until=lambda s: s.v.in_failsafe)
     assert s.v.failsafe_action_at is not None
     assert s.v.request_mode(px4.LAND) == ACCEPTED
-    assert (s.v.in_failsafe, s.v.failsafe_action_at) == (False, None)
+    assert not s.v.in_failsafe
+    assert s.v.failsafe_action_at is None
 
 
 @pytest.mark.parametrize(

@@ -41,9 +41,11 @@ def _module_at(rev: str, path: str, name: str, only: str | None = None) -> types
         fn = next(
             n for n in ast.parse(src).body if isinstance(n, ast.FunctionDef) and n.name == only
         )
+        body = ast.get_source_segment(src, fn)
+        assert body is not None
         src = (
             "from __future__ import annotations\nfrom typing import Any\nimport numpy as np\n"
-            + ast.get_source_segment(src, fn)  # type: ignore[operator]
+            + body
         )
     mod = types.ModuleType(name)
     sys.modules[name] = mod  # (dataclasses look their module up there)
@@ -80,14 +82,19 @@ def main() -> int:
     variants.append(("this tree", _control_record, FlightLogWriter.encode))
     for label, build, encode in variants:
         recs = [build(*a) for a in cyc]
-        _measure(f"{label}: build", lambda b=build: [b(*a) for a in cyc], len(cyc), timer)
-        _measure(f"{label}: encode", lambda e=encode, r=recs: [e(x) for x in r], len(cyc), timer)
-        _measure(
-            f"{label}: build + encode",
-            lambda b=build, e=encode: [e(b(*a)) for a in cyc],
-            len(cyc),
-            timer,
-        )
+
+        def build_all(b: Callable[..., Any] = build) -> object:
+            return [b(*a) for a in cyc]
+
+        def encode_all(e: Callable[[Any], bytes] = encode, rs: list[Any] = recs) -> object:
+            return [e(x) for x in rs]
+
+        def both(b: Callable[..., Any] = build, e: Callable[[Any], bytes] = encode) -> object:
+            return [e(b(*a)) for a in cyc]
+
+        _measure(f"{label}: build", build_all, len(cyc), timer)
+        _measure(f"{label}: encode", encode_all, len(cyc), timer)
+        _measure(f"{label}: build + encode", both, len(cyc), timer)
         size = sum(len(encode(r)) for r in recs) / len(recs)
         print(f"{label}: {size:.0f} bytes of JSON per record")
     return 0

@@ -185,7 +185,8 @@ def test_a_v1_log_of_the_previous_release_reads() -> None:
     topics = [r.topic for r in recs]
     assert topics[0] == "/flight"
     assert topics.count("/control") == 55
-    ctrl = [r.data for r in recs if r.topic == "/control"]
+    ctrl = [c for _, c in read_channel(V1_LOG, CONTROL)]
+    assert len(ctrl) == 55
     assert ctrl[0].ref is None
     assert ctrl[0].u is None
     plan = [c for c in ctrl if c.phase.value == "plan"]
@@ -206,7 +207,7 @@ def _mcap_with_library(path: Path, library: str, data: bytes = b"{}") -> None:
         sid = w.register_schema("flightapp.Record", "jsonschema", b'{"type":"object"}')
         ch = w.register_channel("/event", "json", sid)
         w.add_message(ch, log_time=0, data=data, publish_time=0)
-        w.finish()
+        w.finish()  # type: ignore[no-untyped-call]
 
 
 def test_other_versions_and_other_files_are_refused_by_name(tmp_path: Path) -> None:

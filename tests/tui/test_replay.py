@@ -34,7 +34,7 @@ from tests.tui.served import screen_text
 def _control(t: float, phase: Phase, *, plan_t: float | None = None, sat: bool = False) -> Any:
     """A /control record as the runtime writes it (flightapp.log.records.ControlRecord)."""
     zero = (0.0, 0.0, 0.0)
-    sp = dict(q=(1.0, 0.0, 0.0, 0.0), tilt_limited=False, thrust_saturated=False)
+    level = (1.0, 0.0, 0.0, 0.0)
     no_sat = SaturationState(x=False, y=False, z=False, i=False)
     return ControlRecord(
         t=1000.0 + t,
@@ -47,8 +47,22 @@ def _control(t: float, phase: Phase, *, plan_t: float | None = None, sat: bool =
             VehicleState(p=(-1.0, 0.0, 2.3), v=zero, r=(0.0, 0.0, 1.0)),
         ),
         setpoints=(
-            SetpointState(**{**sp, "tilt_limited": sat}, thrust=0.5, thrust_n=29.0, tilt=0.05),
-            SetpointState(**sp, thrust=0.6, thrust_n=41.0, tilt=0.02),
+            SetpointState(
+                q=level,
+                thrust=0.5,
+                thrust_n=29.0,
+                tilt=0.05,
+                tilt_limited=sat,
+                thrust_saturated=False,
+            ),
+            SetpointState(
+                q=level,
+                thrust=0.6,
+                thrust_n=41.0,
+                tilt=0.02,
+                tilt_limited=False,
+                thrust_saturated=False,
+            ),
         ),
         ref=ReferenceState(p=(0.0, 0.0, 1.0), yaw=0.0, load=1.0),
         u=(0.0,) * 6,
@@ -155,7 +169,7 @@ def test_replay_of_a_recorded_sitl_flight(sitl_log: Path) -> None:
     assert s.armed_any
     assert s.safety_state in ("OK", "WARN")
     assert d.err is not None
-    assert s.position_error_m == pytest.approx(float(np.linalg.norm(d.err.p)))
+    assert s.position_error_m == pytest.approx(float(np.linalg.norm(np.asarray(d.err.p, float))))
     assert s.bar_position == pytest.approx(d.bar.p)
     assert s.reference_position == pytest.approx((0.0, 0.0, 1.0), abs=1e-6)
     assert s.tensions_n is not None
@@ -247,7 +261,7 @@ def test_replay_refuses_a_log_of_a_newer_schema_by_name(tmp_path: Path) -> None:
     with open(path, "wb") as fh:
         w = Writer(fh)
         w.start(profile="", library="flightapp-log/3")
-        w.finish()
+        w.finish()  # type: ignore[no-untyped-call]
     with pytest.raises(ValueError, match=rf"{path}: flight-log schema version 3"):
         ReplayLog(path)
     assert main(["report", str(path)]) == EXIT_INVALID

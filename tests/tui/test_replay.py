@@ -31,10 +31,21 @@ from flightapp.tui.replay import ReplayLog, ReplaySource
 from tests.tui.served import screen_text
 
 
+def _setpoint(thrust: float, thrust_n: float, tilt: float, tilt_limited: bool) -> SetpointState:
+    q = (1.0, 0.0, 0.0, 0.0)
+    return SetpointState(
+        q=q,
+        thrust=thrust,
+        thrust_n=thrust_n,
+        tilt=tilt,
+        tilt_limited=tilt_limited,
+        thrust_saturated=False,
+    )
+
+
 def _control(t: float, phase: Phase, *, plan_t: float | None = None, sat: bool = False) -> Any:
     """A /control record as the runtime writes it (flightapp.log.records.ControlRecord)."""
     zero = (0.0, 0.0, 0.0)
-    level = (1.0, 0.0, 0.0, 0.0)
     no_sat = SaturationState(x=False, y=False, z=False, i=False)
     return ControlRecord(
         t=1000.0 + t,
@@ -46,24 +57,7 @@ def _control(t: float, phase: Phase, *, plan_t: float | None = None, sat: bool =
             VehicleState(p=(1.0, 0.0, 2.3), v=zero, r=(0.0, 0.0, 1.0)),
             VehicleState(p=(-1.0, 0.0, 2.3), v=zero, r=(0.0, 0.0, 1.0)),
         ),
-        setpoints=(
-            SetpointState(
-                q=level,
-                thrust=0.5,
-                thrust_n=29.0,
-                tilt=0.05,
-                tilt_limited=sat,
-                thrust_saturated=False,
-            ),
-            SetpointState(
-                q=level,
-                thrust=0.6,
-                thrust_n=41.0,
-                tilt=0.02,
-                tilt_limited=False,
-                thrust_saturated=False,
-            ),
-        ),
+        setpoints=(_setpoint(0.5, 29.0, 0.05, sat), _setpoint(0.6, 41.0, 0.02, False)),
         ref=ReferenceState(p=(0.0, 0.0, 1.0), yaw=0.0, load=1.0),
         u=(0.0,) * 6,
         xi=(0.01, -0.02),

@@ -19,6 +19,7 @@ code knows are refused with LogVersionError.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, fields, is_dataclass
 from enum import Enum
@@ -212,16 +213,19 @@ def _messages(path: Path) -> Iterator[tuple[int, str, int, bytes]]:
         records = StreamReader(fh).records
         try:
             version = _schema_version(path, next(records))
-        except (McapError, EOFError, OSError, StopIteration) as e:
-            raise LogFormatError(f"{path}: not an MCAP file ({e or 'empty'})") from None
+        except (McapError, EOFError, OSError, struct.error, StopIteration) as e:
+            why = str(e) or type(e).__name__
+            raise LogFormatError(
+                f"{path}: not an MCAP file, or cut before its header ({why})"
+            ) from None
         topics: dict[int, str] = {}
         while True:
             try:
                 rec = next(records)
             except StopIteration:
                 return
-            except (McapError, EOFError, ValueError, OSError):
-                return
+            except (McapError, EOFError, ValueError, OSError, struct.error):
+                return  # a truncated tail: the writer never wrote the rest
             if isinstance(rec, McapChannel):
                 topics[rec.id] = rec.topic
             elif isinstance(rec, Message):

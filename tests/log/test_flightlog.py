@@ -219,14 +219,31 @@ def test_other_versions_and_other_files_are_refused_by_name(tmp_path: Path) -> N
     _mcap_with_library(other, "ros2bag")
     with pytest.raises(LogFormatError, match=rf"{other}: not a flightapp flight log"):
         list(read_log(other))
-    junk = tmp_path / "junk.mcap"
-    junk.write_bytes(b"not an mcap file")
-    with pytest.raises(LogFormatError, match=rf"{junk}: not an MCAP file"):
-        list(read_log(junk))
+    for k, content in enumerate((b"not an mcap file", b"x", b"")):
+        junk = tmp_path / f"junk{k}.mcap"
+        junk.write_bytes(content)
+        with pytest.raises(LogFormatError, match=rf"{junk}: not an MCAP file"):
+            list(read_log(junk))
     bad = tmp_path / "bad.mcap"
     _mcap_with_library(bad, "flightapp-log/1", b'{"t": 0.0, "kind": "phase", "text": 3}')
     with pytest.raises(LogFormatError, match=r"/event record at t=0.000 s \(schema v1\).*\$\.text"):
         list(read_log(bad))
+
+
+def test_a_log_cut_anywhere_reads_up_to_the_cut(tmp_path: Path) -> None:
+    """A crashed writer's file ends anywhere, even inside a record: what is complete is read."""
+    whole = tmp_path / "f.mcap"
+    _write_flight(whole)
+    data = whole.read_bytes()
+    n_whole = len(list(read_log(whole)))
+    counts = []
+    header_end = 8 + 1 + 8 + 4 + 4 + len(f"flightapp-log/{SCHEMA_VERSION}")  # magic, header record
+    for cut in range(header_end, len(data), max(1, len(data) // 97)):
+        part = tmp_path / "cut.mcap"
+        part.write_bytes(data[:cut])
+        counts.append(len(list(read_log(part))))
+    assert counts == sorted(counts)  # more file, never fewer records
+    assert 0 < counts[-1] <= n_whole
 
 
 def test_to_jsonable_handles_nested_numpy() -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from typing import Any, Literal
 
 from pydantic import Field, ValidationInfo, field_validator
@@ -148,13 +148,6 @@ def unknown_vehicle_keys(at: Loc, keys: Iterable[str], ids: list[str]) -> list[t
     ]
 
 
-_OMITTED: dict[str, Callable[[], Strict]] = {
-    "safety": SafetyConfig,
-    "mocap": default_mocap,
-    "sim": SimConfig,
-}
-
-
 class MissionConfig(SystemConfig):
     """A mission: the system (inline or from `config:`) plus what to fly and how."""
 
@@ -173,7 +166,7 @@ class MissionConfig(SystemConfig):
         # `safety:` with nothing under it (or `--set safety=null`) meant "omitted" when these
         # sections were optional; it still does
         if value is None:
-            return _OMITTED[str(info.field_name)]()
+            return cls.model_fields[str(info.field_name)].get_default(call_default_factory=True)
         return value
 
     @field_validator("plan")

@@ -583,10 +583,20 @@ MOCAP_TRANSPORTS: dict[str, tuple[str, ...]] = {
 class MocapConfig(Strict):
     """Motion capture source: which system, how it is reached, its frame convention (docs/mocap.md)."""
 
-    system: Literal["qualisys", "vicon", "optitrack", "sim"]
+    system: Literal["qualisys", "vicon", "optitrack", "motioncapture", "sim"]
     host: NonEmptyText | None = Field(
         None,
-        description="the mocap server (QTM / Motive host); required to fly with qualisys, optitrack",
+        description="the mocap server (QTM / Motive / Vicon / VRPN host); required to fly with "
+        "qualisys, optitrack, motioncapture",
+    )
+    backend: Literal["vicon", "vrpn", "qualisys", "optitrack"] | None = Field(
+        None,
+        description="motioncapture: the libmotioncapture backend (vicon = DataStream SDK, TCP 801)",
+    )
+    backend_options: dict[NonEmptyText, NonEmptyText] = Field(
+        default_factory=dict,
+        description="motioncapture: further libmotioncapture options, passed as given "
+        "(e.g. {port: '22222'} for qualisys)",
     )
     rate_hz: Positive = 100.0
     bar_body: NonEmptyText = "bar"
@@ -629,13 +639,27 @@ class MocapConfig(Strict):
     @model_validator(mode="after")
     def _consistent(self) -> MocapConfig:
         issues: list[tuple[tuple[str | int, ...], str]] = []
-        if self.transport is not None and self.transport not in MOCAP_TRANSPORTS[self.system]:
+        transports = MOCAP_TRANSPORTS.get(self.system, ())
+        if self.transport is not None and self.transport not in transports:
             issues.append(
                 (
                     ("transport",),
-                    f"{self.system} supports {', '.join(MOCAP_TRANSPORTS[self.system])}",
+                    f"{self.system} supports {', '.join(transports)}"
+                    if transports
+                    else f"{self.system}: the library picks the transport",
                 )
             )
+        if (self.system == "motioncapture") != (self.backend is not None):
+            issues.append(
+                (
+                    ("backend",),
+                    "required for system motioncapture (vicon, vrpn, qualisys, optitrack)"
+                    if self.backend is None
+                    else "only for system motioncapture",
+                )
+            )
+        if self.backend_options and self.system != "motioncapture":
+            issues.append((("backend_options",), "only for system motioncapture"))
         if self.axes is not None:
             keys = [a.lstrip("+-").lower() for a in self.axes]
             if sorted(keys) != ["x", "y", "z"]:

@@ -12,10 +12,12 @@
 | qualisys  | QTM RT protocol 1.25 (TCP or UDP)  | qualisys.py| z up, mm                |
 | optitrack | NatNet 3.0-4.1 (multicast/unicast) | natnet.py  | y up ([x, -z, y]), m    |
 | vicon     | Tracker UDP object stream          | vicon.py   | z up, mm                |
+| motioncapture | libmotioncapture (Vicon DataStream SDK, VRPN, Qualisys, OptiTrack) | libmotioncapture.py | per backend: optitrack y up, others z up; m |
 
-With `sim=True` (flightapp fly --sim) the SITL world's emitter speaks the SITL wire format, so the
-source decodes that whatever `system` says (the mission names the real system it will fly with);
-`sim_format` selects another emitter format for adapter tests of the SITL stack.
+With `sim=True` alone the source decodes flightapp's SITL wire format on 127.0.0.1 whatever `system`
+says. With `sim_peer` as well (flightapp fly --sim, flightapp mocap --sim) it is the configured
+system's own adapter, reading the SITL world's emulator of that system
+(flightapp.sim.mocap_servers.mission): the same code as in the lab, against a server on loopback.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from dataclasses import dataclass, field
 from flightapp.clock import Clock
 from flightapp.config.loader import Mission
 from flightapp.config.schema import MocapConfig
-from flightapp.mocap import natnet, qualisys, vicon
+from flightapp.mocap import libmotioncapture, natnet, qualisys, vicon
 from flightapp.mocap.conventions import Y_UP, Z_UP, SourceConvention, parse_axes
 from flightapp.mocap.receiver import BodyMap, MocapReceiver
 
@@ -36,6 +38,13 @@ DEFAULT_CONVENTION: dict[str, SourceConvention] = {
     "qualisys": SourceConvention(Z_UP, "mm"),
     "vicon": SourceConvention(Z_UP, "mm"),
     "optitrack": SourceConvention(Y_UP, "m"),
+}
+# libmotioncapture hands positions over in metres, in the system's own axes
+MOTIONCAPTURE_CONVENTION: dict[str, SourceConvention] = {
+    "optitrack": SourceConvention(Y_UP, "m"),
+    "qualisys": SourceConvention(Z_UP, "m"),
+    "vicon": SourceConvention(Z_UP, "m"),
+    "vrpn": SourceConvention(Z_UP, "m"),
 }
 SITL_PORT = 5005
 
@@ -48,7 +57,11 @@ def convention_of(mcfg: MocapConfig) -> SourceConvention | None:
     """The source convention the adapter applies (None for the SITL format: declared per frame)."""
     if mcfg.system == "sim":
         return None
-    base = DEFAULT_CONVENTION[mcfg.system]
+    if mcfg.system == "motioncapture":
+        assert mcfg.backend is not None  # the schema requires it
+        base = MOTIONCAPTURE_CONVENTION[mcfg.backend]
+    else:
+        base = DEFAULT_CONVENTION[mcfg.system]
     axes = parse_axes(mcfg.axes) if mcfg.axes is not None else base.axes
     return SourceConvention(axes, mcfg.unit or base.unit)
 
@@ -59,6 +72,37 @@ def body_map(mission: Mission) -> BodyMap:
     if mcfg is None:
         return BodyMap("bar", (a, b))
     return BodyMap(mcfg.bar_body, (mcfg.vehicle_bodies.get(a, a), mcfg.vehicle_bodies.get(b, b)))
+
+
+@dataclass(frozen=True, slots=True)
+class SimMocapPeer:
+    """Where the SITL world's emulator of the configured system serves, on loopback."""
+
+    host: str
+    port: int  # QTM RT TCP port, NatNet command port (0: a push system, nothing to connect to)
+    data_port: int | None = None  # NatNet multicast data port
+    multicast_group: str | None = None
+
+
+def adapter_name(mcfg: MocapConfig) -> str:
+    """The adapter that reads `mcfg.system`'s frames (the summary's and the log's `adapter`)."""
+    if mcfg.system == "qualisys":
+        return (
+            f"flightapp QtmClient (QTM RT {qualisys.PROTOCOL_VERSION}, {mcfg.transport or 'tcp'})"
+        )
+    if mcfg.system == "optitrack":
+        return f"flightapp NatNetClient ({mcfg.transport or 'multicast'})"
+    if mcfg.system == "vicon":
+        return "flightapp ViconTrackerDecoder (Tracker UDP object stream)"
+    if mcfg.system == "motioncapture":
+        return f"libmotioncapture {mcfg.backend} (motioncapture worker process)"
+    return "flightapp SITL wire v1 decoder"
+
+
+def mocap_labels(mission: Mission) -> tuple[str, str]:
+    """(system, adapter) of the mission's mocap input, as the flight log's start record says."""
+    mcfg = mission.config.mocap or MocapConfig(system="sim")
+    return mcfg.system, adapter_name(mcfg)
 
 
 @dataclass
@@ -74,7 +118,9 @@ class MocapSource:
     _stop: Callable[[], Awaitable[None]] | None = None
     _tasks: list[asyncio.Task[None]] = field(default_factory=list)
     port: int | None = None
-    client: qualisys.QtmClient | natnet.NatNetClient | None = None
+    client: (
+        qualisys.QtmClient | natnet.NatNetClient | libmotioncapture.MotionCaptureClient | None
+    ) = None
 
     async def open(self) -> int:
         """Bind / connect; returns the UDP port bound (0 if frames do not come over our socket)."""
@@ -109,16 +155,45 @@ def make_mocap_source(
     listen: str | None = None,
     port: int | None = None,
     allow_from: frozenset[str] | None = None,
+    sim_peer: SimMocapPeer | None = None,
 ) -> MocapSource:
-    """The mission's mocap input. `listen`/`port` override the mission's (SITL: 127.0.0.1, 0)."""
+    """The mission's mocap input. `listen`/`port` override the mission's (SITL: 127.0.0.1, 0);
+    `sim_peer` (with sim): the configured system's adapter against the SITL world's emulator."""
     mcfg = mission.config.mocap or MocapConfig(system="sim")
+    if sim and sim_peer is not None and mcfg.system != "sim":
+        update: dict[str, object] = {"host": sim_peer.host, "listen": "127.0.0.1"}
+        if sim_peer.port:
+            update["server_port"] = sim_peer.port
+        if sim_peer.multicast_group is not None:
+            update["multicast_group"] = sim_peer.multicast_group
+        mcfg = mcfg.model_copy(update=update)
+        data_port = sim_peer.data_port if sim_peer.data_port is not None else port
+        src = _system_source(mission, mcfg, clock, "127.0.0.1", data_port, allow_from)
+        src.describe[0] += " [SITL emulator]"
+        return src
+    return _system_source(
+        mission, mcfg, clock, listen, port, allow_from, sitl_wire=sim or mcfg.system == "sim"
+    )
+
+
+def _system_source(
+    mission: Mission,
+    mcfg: MocapConfig,
+    clock: Clock,
+    listen: str | None,
+    port: int | None,
+    allow_from: frozenset[str] | None,
+    sitl_wire: bool = False,
+) -> MocapSource:
     bodies = body_map(mission)
     allow = allow_from
     if allow is None and mcfg.allow_from is not None:
         allow = frozenset(mcfg.allow_from)
     rx = MocapReceiver(bodies, clock, allow_from=allow)
+    rx.system = mcfg.system
+    rx.adapter = adapter_name(mcfg) if not sitl_wire else adapter_name(MocapConfig(system="sim"))
     set_fields = mcfg.model_fields_set
-    host_l = listen if listen is not None else ("127.0.0.1" if sim else mcfg.listen)
+    host_l = listen if listen is not None else ("127.0.0.1" if sitl_wire else mcfg.listen)
 
     def udp_port(default: int) -> int:
         if port is not None:
@@ -129,7 +204,7 @@ def make_mocap_source(
         f"bodies: bar = {bodies.bar!r}, {mission.vehicle_ids[0]} = {bodies.vehicles[0]!r}, "
         f"{mission.vehicle_ids[1]} = {bodies.vehicles[1]!r}"
     )
-    if sim or mcfg.system == "sim":
+    if sitl_wire:
         p = udp_port(SITL_PORT)
         return MocapSource(
             rx,
@@ -164,6 +239,8 @@ def make_mocap_source(
         raise MocapConfigError(
             f"mocap.host: required for system {mcfg.system} (the server's address)"
         )
+    if mcfg.system == "motioncapture":
+        return _motioncapture_source(mcfg, mcfg.host, rx, clock, conv, shown, names)
     if mcfg.system == "qualisys":
         transport = mcfg.transport or "tcp"
         sport = mcfg.server_port or qualisys.DEFAULT_PORT
@@ -210,6 +287,44 @@ def make_mocap_source(
     src.describe = [
         f"mocap: NatNet from {mcfg.host}:{cport}, frames by {where}, version "
         f"{mcfg.natnet_version or 'from the server'}",
+        shown,
+        names,
+    ]
+    return src
+
+
+def _motioncapture_source(
+    mcfg: MocapConfig,
+    host: str,
+    rx: MocapReceiver,
+    clock: Clock,
+    conv: SourceConvention,
+    shown: str,
+    names: str,
+) -> MocapSource:
+    try:
+        libmotioncapture.require()
+    except libmotioncapture.MotionCaptureMissing as exc:
+        raise MocapConfigError(str(exc)) from None
+    assert mcfg.backend is not None  # the schema requires it
+    options = libmotioncapture.library_options(
+        mcfg.backend, host, mcfg.server_port, mcfg.listen, mcfg.backend_options
+    )
+    client = libmotioncapture.MotionCaptureClient(
+        rx, mcfg.backend, options, conv, rx.bodies.names(), clock
+    )
+    src = MocapSource(rx, "motioncapture", f"libmotioncapture {mcfg.backend}", None)
+    src.client = client
+
+    async def start_mc() -> int | None:
+        src.add_task(asyncio.create_task(client.run(), name="motioncapture-client"))
+        return None
+
+    src._start, src._stop = start_mc, client.close
+    shown_opts = ", ".join(f"{k}={v}" for k, v in sorted(options.items()))
+    src.describe = [
+        f"mocap: libmotioncapture backend {mcfg.backend} ({shown_opts}) in a worker process; "
+        "frames numbered and stamped on arrival (the binding gives no capture time or latency)",
         shown,
         names,
     ]

@@ -13,6 +13,7 @@ mocap section cannot be used.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import time
 from collections import deque
@@ -250,14 +251,17 @@ def plain(model: LiveModel) -> str:
     return "\n".join(lines)
 
 
-async def _live(mission: Mission, source: MocapSource, duration: float | None, tui: bool) -> int:
+async def _live(
+    mission: Mission, source: MocapSource, duration: float | None, tui: bool, opened: bool = False
+) -> int:
     from rich.console import Console
     from rich.live import Live
 
     model = LiveModel(mission, source)
     source.receiver.on_frame = model.on_frame
     console = Console()
-    await source.open()
+    if not opened:
+        await source.open()
     for line in source.describe:
         console.print(line)
     t_end = None if duration is None else time.monotonic() + duration
@@ -276,22 +280,49 @@ async def _live(mission: Mission, source: MocapSource, duration: float | None, t
     return 0 if model.frames > 0 else 1
 
 
-def run_liveview(mission: Mission, args: Any) -> int:
-    """CLI entry: args.duration (s or None), args.sim (bool: SITL wire format on 127.0.0.1),
-    args.no_tui (bool: plain text once a second), args.port (int or None: override)."""
-    duration = getattr(args, "duration", None)
+async def _live_sim(mission: Mission, duration: float | None, tui: bool) -> int:
+    """`flightapp mocap MISSION --sim`: the SITL world as `flightapp fly --sim` starts it (physics,
+    mock autopilots, the configured system's emulator; OS-chosen ports), viewed through the
+    configured system's adapter."""
+    from flightapp.runtime.launch import free_udp_port
+    from flightapp.sim.mocap_servers.mission import open_sim_mocap_source
+    from flightapp.sim.world import SimWorld
+
+    clock = WallClock()
+    sim_mocap, source, port = await open_sim_mocap_source(mission, clock, auto_ports=True)
+    world = SimWorld(
+        mission,
+        clock,
+        api_ports=(free_udp_port(), free_udp_port()),
+        gcs_port=free_udp_port(),
+        mocap_target=("127.0.0.1", port),
+        mocap_sink=sim_mocap.sink,
+    )
+    source.describe.append(f"sim: the SITL world streams through the {sim_mocap.describe}")
+    world_task = asyncio.create_task(world.run(), name="sim-world")
     try:
-        source = make_mocap_source(
-            mission,
-            WallClock(),
-            sim=bool(getattr(args, "sim", False)),
-            port=getattr(args, "port", None),
-        )
+        await world.ready.wait()
+        return await _live(mission, source, duration, tui, opened=True)
+    finally:
+        world_task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await world_task
+
+
+def run_liveview(mission: Mission, args: Any) -> int:
+    """CLI entry: args.duration (s or None), args.sim (bool: start the SITL world, as `flightapp fly
+    --sim` does, and view it), args.no_tui (bool: plain text once a second), args.port (int or None:
+    override the local UDP port; without --sim)."""
+    duration = getattr(args, "duration", None)
+    tui = not getattr(args, "no_tui", False)
+    try:
+        if getattr(args, "sim", False):
+            return asyncio.run(_live_sim(mission, duration, tui))
+        source = make_mocap_source(mission, WallClock(), port=getattr(args, "port", None))
+        return asyncio.run(_live(mission, source, duration, tui))
     except (MocapConfigError, ValueError) as exc:
         print(f"flightapp mocap: {exc}")
         return 2
-    try:
-        return asyncio.run(_live(mission, source, duration, not getattr(args, "no_tui", False)))
     except KeyboardInterrupt:
         return 0
     except OSError as exc:

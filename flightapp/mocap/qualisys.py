@@ -39,7 +39,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
-from flightapp.mocap.conventions import Mat3, SourceConvention, matrix_to_quat, orthonormal_error
+from flightapp.mocap.conventions import (
+    Mat3,
+    SourceConvention,
+    matrix_to_euler_xyz,
+    matrix_to_quat,
+    orthonormal_error,
+)
 from flightapp.mocap.receiver import MocapReceiver, ProtocolError
 from flightapp.mocap.wire import MocapFrame, RigidBodyPose
 
@@ -73,8 +79,22 @@ class PacketType(IntEnum):
 
 class ComponentType(IntEnum):
     C3D = 1
+    C3D_NO_LABELS = 2
     C6D = 5
+    C6D_EULER = 6
     C6D_RESIDUAL = 11
+    C6D_EULER_RESIDUAL = 12
+
+
+# StreamFrames / GetCurrentFrame component names (lower case) -> type, for the emulator
+COMPONENT_NAMES: dict[str, ComponentType] = {
+    "3d": ComponentType.C3D,
+    "3dnolabels": ComponentType.C3D_NO_LABELS,
+    "6d": ComponentType.C6D,
+    "6deuler": ComponentType.C6D_EULER,
+    "6dres": ComponentType.C6D_RESIDUAL,
+    "6deulerres": ComponentType.C6D_EULER_RESIDUAL,
+}
 
 
 class QtmEvent(IntEnum):
@@ -120,46 +140,99 @@ def body_names_from_xml(xml_text: str) -> tuple[str, ...]:
 
 
 def parameters_xml(names: Sequence[str], version: str = PROTOCOL_VERSION) -> str:
-    """The <The_6D> parameters for `names` (what the emulator answers to GetParameters 6D)."""
+    """The <The_6D> parameters for `names` (what the emulator answers to GetParameters 6D), in the
+    layout of the client's protocol `version`: from 1.21 each <Body> has Name, Enabled, Color;
+    up to 1.20 a <Bodies> count, each <Body> with Name, RGBColor and its points, and QTM's default
+    Euler definition (the layout the C++ SDK reads for those versions)."""
     root = ET.Element(f"QTM_Parameters_Ver_{version}")
     six = ET.SubElement(root, "The_6D")
+    if _version_tuple(version) >= (1, 21):
+        for n in names:
+            b = ET.SubElement(six, "Body")
+            ET.SubElement(b, "Name").text = n
+            ET.SubElement(b, "Enabled").text = "true"
+            ET.SubElement(b, "Color", R="255", G="0", B="0")
+        ET.SubElement(six, "Euler")
+        return ET.tostring(root, encoding="unicode")
+    ET.SubElement(six, "Bodies").text = str(len(names))
     for n in names:
         b = ET.SubElement(six, "Body")
         ET.SubElement(b, "Name").text = n
-        ET.SubElement(b, "Enabled").text = "true"
-        ET.SubElement(b, "Color", R="255", G="0", B="0")
-    ET.SubElement(six, "Euler")
+        ET.SubElement(b, "RGBColor").text = "255"
+        for x, y in ((50.0, 0.0), (-25.0, 43.3), (-25.0, -43.3)):  # a marker triangle [mm]
+            pt = ET.SubElement(b, "Point")
+            ET.SubElement(pt, "X").text = f"{x:g}"
+            ET.SubElement(pt, "Y").text = f"{y:g}"
+            ET.SubElement(pt, "Z").text = "0"
+    euler = ET.SubElement(six, "Euler")
+    for tag, axis in (("First", "X"), ("Second", "Y"), ("Third", "Z")):
+        ET.SubElement(euler, tag).text = axis
     return ET.tostring(root, encoding="unicode")
+
+
+def _version_tuple(version: str) -> tuple[int, int]:
+    """'1.19' -> (1, 19); anything unparsable counts as the current layout (1.21 and later)."""
+    try:
+        major, minor = version.split(".", 1)
+        return int(major), int(minor)
+    except ValueError:
+        return (1, 25)
+
+
+Body6D = tuple[tuple[float, float, float], Mat3] | None
 
 
 def encode_6d_packet(
     frame_number: int,
     timestamp_us: int,
-    bodies: Sequence[tuple[tuple[float, float, float], Mat3] | None],
+    bodies: Sequence[Body6D],
     residual: bool = False,
 ) -> bytes:
     """A data packet with one 6D component. bodies[k]: (position [source unit], rotation matrix
     body -> source global) or None for a body not tracked (sent as NaN)."""
-    fmt = SIXD_RES_BODY if residual else SIXD_BODY
-    nan = float("nan")
-    parts = [SIXD_HEADER.pack(len(bodies), 0, 0)]
-    for b in bodies:
-        if b is None:
-            vals = [nan] * (13 if residual else 12)
-        else:
-            p, r = b
-            vals = [p[0], p[1], p[2]] + [r[row][col] for col in range(3) for row in range(3)]
-            if residual:
-                vals.append(0.5)
-        parts.append(fmt.pack(*vals))
-    comp = b"".join(parts)
     ctype = ComponentType.C6D_RESIDUAL if residual else ComponentType.C6D
-    data = (
-        DATA_HEADER.pack(timestamp_us, frame_number & 0xFFFFFFFF, 1)
-        + COMPONENT_HEADER.pack(COMPONENT_HEADER.size + len(comp), int(ctype))
-        + comp
-    )
-    return packet(PacketType.DATA, data)
+    return encode_data_packet(frame_number, timestamp_us, bodies, (ctype,))
+
+
+def encode_component(ctype: ComponentType, bodies: Sequence[Body6D]) -> bytes:
+    """One component (its 8-byte header included). 6D: position then the rotation matrix column by
+    column; 6D Euler: position then QTM's default Euler angles in degrees (rotated axes X, Y, Z:
+    R = Rx(a1) Ry(a2) Rz(a3)); residual variants add one float; 3D components carry no markers
+    (the emulator tracks rigid bodies only). Untracked bodies are NaN."""
+    nan = float("nan")
+    if ctype in (ComponentType.C3D, ComponentType.C3D_NO_LABELS):
+        comp = SIXD_HEADER.pack(0, 0, 0)  # marker count, 2D drop rate, out-of-sync rate
+    else:
+        euler = ctype in (ComponentType.C6D_EULER, ComponentType.C6D_EULER_RESIDUAL)
+        residual = ctype in (ComponentType.C6D_RESIDUAL, ComponentType.C6D_EULER_RESIDUAL)
+        width = (6 if euler else 12) + (1 if residual else 0)
+        fmt = struct.Struct(f"<{width}f")
+        parts = [SIXD_HEADER.pack(len(bodies), 0, 0)]
+        for b in bodies:
+            if b is None:
+                vals = [nan] * width
+            else:
+                p, r = b
+                if euler:
+                    rot = [math.degrees(a) for a in matrix_to_euler_xyz(r)]
+                else:
+                    rot = [r[row][col] for col in range(3) for row in range(3)]
+                vals = [p[0], p[1], p[2], *rot] + ([0.5] if residual else [])
+            parts.append(fmt.pack(*vals))
+        comp = b"".join(parts)
+    return COMPONENT_HEADER.pack(COMPONENT_HEADER.size + len(comp), int(ctype)) + comp
+
+
+def encode_data_packet(
+    frame_number: int,
+    timestamp_us: int,
+    bodies: Sequence[Body6D],
+    components: Sequence[ComponentType],
+) -> bytes:
+    """A data packet with the given components, in that order."""
+    comps = b"".join(encode_component(c, bodies) for c in components)
+    head = DATA_HEADER.pack(timestamp_us, frame_number & 0xFFFFFFFF, len(components))
+    return packet(PacketType.DATA, head + comps)
 
 
 def decode_data_payload(payload: bytes, names: Sequence[str], conv: SourceConvention) -> MocapFrame:

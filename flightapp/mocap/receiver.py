@@ -87,10 +87,43 @@ class ReceiverCounters:
     missed: int = 0  # frame numbers skipped by the source stream (gaps: dropped on the way)
     restarts: int = 0  # frame number fell back by more than RESTART_GAP: the source restarted
     merged: int = 0  # datagrams that completed an already-held frame (Vicon: objects split)
+    # accepted frames in which the bar, vehicle 1, vehicle 2 was missing or not tracked
+    body_missing: list[int] = field(default_factory=lambda: [0, 0, 0])
 
     @property
     def rejected_total(self) -> int:
         return sum(self.rejected.values())
+
+
+@dataclass(frozen=True, slots=True)
+class MocapSummary:
+    """What the mocap input did over a flight (the summary's `mocap` object): the system configured,
+    the adapter that received the frames, and its counts."""
+
+    system: str
+    adapter: str
+    frames_accepted: int
+    frames_skipped: int  # accepted but never taken (the consumer was slower)
+    frames_missed: int  # frame numbers the source skipped (dropped on the way)
+    stale: int
+    rejected: dict[str, int]  # decode errors by reason
+    gate_rejected: dict[str, int]  # the estimator's mocap gate, rejections per body
+    dropouts: dict[str, int]  # per body: accepted frames where it was missing or not tracked
+    restarts: int
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "system": self.system,
+            "adapter": self.adapter,
+            "frames_accepted": self.frames_accepted,
+            "frames_skipped": self.frames_skipped,
+            "frames_missed": self.frames_missed,
+            "stale": self.stale,
+            "rejected": dict(sorted(self.rejected.items())),
+            "gate_rejected": self.gate_rejected,
+            "dropouts": self.dropouts,
+            "restarts": self.restarts,
+        }
 
 
 class NewestFrame:
@@ -177,9 +210,12 @@ class MocapReceiver(asyncio.DatagramProtocol):
         self.on_frame = on_frame
         self._newest_frame_number: int | None = None
         self._held: MocapFrame | None = None
+        self._missing_held = (False, False, False)  # which bodies the held frame lacked
         self._sock: socket.socket | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._draining = False  # inside _readable: the consumer runs once, after the drain
+        self.system = "sim"  # the mission's mocap.system and the adapter feeding this receiver
+        self.adapter = "flightapp SITL wire v1"
 
     async def open(self, host: str, port: int) -> int:
         """Bind a non-blocking UDP socket and read it from the loop.
@@ -280,6 +316,8 @@ class MocapReceiver(asyncio.DatagramProtocol):
             )
             c.merged += 1
             c.accepted -= 1  # the same capture, republished
+            for k, missing in enumerate(self._missing_held):
+                c.body_missing[k] -= missing  # counted again below, on the completed frame
         elif newest is not None and fn <= newest:
             held = self.slot.peek()
             silent = held is not None and self.clock.now() - held.t_arrival > RESTART_SILENCE_S
@@ -295,17 +333,20 @@ class MocapReceiver(asyncio.DatagramProtocol):
         if prev is not None and prev.seq > self.slot.taken_seq and prev.frame_number != fn:
             c.skipped += 1  # replaced before anyone took it
         c.accepted += 1
+        bar = _to_pose(frame, self.bodies.bar)
+        v1 = _to_pose(frame, self.bodies.vehicles[0])
+        v2 = _to_pose(frame, self.bodies.vehicles[1])
+        self._missing_held = (bar is None, v1 is None, v2 is None)
+        for k, missing in enumerate(self._missing_held):
+            c.body_missing[k] += missing
         obs = MocapObservation(
             seq=(prev.seq + 1) if prev is not None else 1,
             frame_number=fn,
             t_arrival=self.clock.now(),
             t_source=frame.timestamp_s,
             latency=frame.latency_s,
-            bar=_to_pose(frame, self.bodies.bar),
-            vehicles=(
-                _to_pose(frame, self.bodies.vehicles[0]),
-                _to_pose(frame, self.bodies.vehicles[1]),
-            ),
+            bar=bar,
+            vehicles=(v1, v2),
         )
         self.slot.put(obs)
         if self.on_frame is not None:
@@ -315,6 +356,26 @@ class MocapReceiver(asyncio.DatagramProtocol):
             if consumer is not None:
                 consumer()
         return True
+
+    def summary(self, gate: dict[str, dict[str, int]] | None = None) -> MocapSummary:
+        """The flight summary's `mocap` object; `gate`: the estimator's gate_counts()."""
+        c = self.counters
+        names = self.bodies.names()
+        return MocapSummary(
+            system=self.system,
+            adapter=self.adapter,
+            frames_accepted=c.accepted,
+            frames_skipped=c.skipped,
+            frames_missed=c.missed,
+            stale=c.stale,
+            rejected=dict(c.rejected),
+            gate_rejected={
+                n: sum(v for k, v in counts.items() if k != "reacquired")
+                for n, counts in (gate or {}).items()
+            },
+            dropouts={names[k]: c.body_missing[k] for k in range(3)},
+            restarts=c.restarts,
+        )
 
     def error_received(self, exc: Exception) -> None:
         log.debug("mocap socket error: %s", exc)

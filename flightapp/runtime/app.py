@@ -1105,6 +1105,7 @@ class FlightRuntime:
             tension_max_N=tmax,
             events=tuple(self.state.events),
             log=str(self.log.path) if self.log is not None else None,
+            mocap=self.receiver.summary(self.estimator.gate_counts(self.receiver.bodies.names())),
         )
 
 

@@ -8,6 +8,7 @@ from enum import Enum
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the product does not import the simulator at run time
+    from flightapp.mocap.receiver import MocapSummary
     from flightapp.sim.truth import SimOutcome
 
 
@@ -80,6 +81,7 @@ class FlightSummary:
     events: tuple[FlightEvent, ...]
     log: str | None
     sim: SimOutcome | None = None  # SITL only: the world's ground truth at the end
+    mocap: MocapSummary | None = None  # the system, the adapter that received the frames, counts
 
     def as_json(self) -> dict[str, object]:
         doc: dict[str, object] = {
@@ -95,6 +97,8 @@ class FlightSummary:
             "events": [e.as_json() for e in self.events],
             "log": self.log,
         }
+        if self.mocap is not None:
+            doc["mocap"] = self.mocap.as_json()
         if self.sim is not None:
             doc["sim"] = self.sim.as_json()
         return doc

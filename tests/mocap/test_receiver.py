@@ -122,3 +122,22 @@ async def test_a_backlog_in_the_kernel_is_drained_and_the_newest_frame_wins() ->
     finally:
         tx.close()
         rx.close()
+
+
+def test_dropouts_count_frames_without_a_body_and_a_split_frame_once() -> None:
+    from flightapp.mocap.wire import MocapFrame
+
+    rx = MocapReceiver(BODIES, WallClock())
+    pose = (1.0, 0.0, 0.0, 0.0)
+    bar = RigidBodyPose(1, "bar", (0.0, 0.0, 0.4), pose)
+    astec = RigidBodyPose(2, "astec", (1.0, 0.0, 1.8), pose)
+    tarot_lost = RigidBodyPose(3, "tarot", (0.0, 0.0, 0.0), pose, False)
+    assert rx.accept(MocapFrame(0, 0, 0, (bar, astec, tarot_lost)))
+    # a Vicon frame split over two datagrams: astec and tarot missing until the second part
+    assert rx.accept(MocapFrame(1, 0, 0, (bar,)), partial=True)
+    assert rx.accept(MocapFrame(1, 0, 0, (astec,)), partial=True)
+    s = rx.summary({"bar": {"jump": 2, "reacquired": 1}, "astec": {}, "tarot": {}})
+    assert s.dropouts == {"bar": 0, "astec": 0, "tarot": 2}
+    assert s.frames_accepted == 2
+    assert s.gate_rejected == {"bar": 2, "astec": 0, "tarot": 0}
+    assert s.as_json()["system"] == "sim"

@@ -7,7 +7,10 @@ decoder/client from flightapp.mocap, fed over loopback sockets with OS-chosen po
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import importlib.util
 import math
+from collections.abc import AsyncIterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +18,7 @@ import pytest
 
 from flightapp.clock import WallClock
 from flightapp.mocap.conventions import Y_UP, SourceConvention
+from flightapp.mocap.libmotioncapture import MotionCaptureClient, library_options
 from flightapp.mocap.natnet import NatNetClient
 from flightapp.mocap.qualisys import QtmClient
 from flightapp.mocap.receiver import BodyMap, MocapObservation, MocapReceiver
@@ -315,3 +319,110 @@ async def test_emitter_output_option_builds_the_sink() -> None:
         rx.close()
     with pytest.raises(ValueError, match="output"):
         EmitterConfig(output="vrpn")
+
+
+# ---------------------------------------------------------------- libmotioncapture (vendor SDKs)
+# libmotioncapture's Qualisys backend is Qualisys' C++ RT SDK; its OptiTrack backend is its own NatNet
+# client. Each runs in flightapp's worker process (as `mocap.system: motioncapture` does) against
+# our emulator, side by side with flightapp's own client of the same emulator: both must read the
+# source poses. What the SDKs needed from the emulators: QTM protocol 1.19's 6D parameters layout
+# (a <Bodies> count, RGBColor, points, Euler definition), the 6DEuler and 3DNoLabels components, UDP
+# streaming to the SDK's fixed port; NatNet's server info with its data port and multicast group.
+needs_motioncapture = pytest.mark.skipif(
+    importlib.util.find_spec("motioncapture") is None,
+    reason="the optional motioncapture package is not installed (pip install 'flightapp[motioncapture]')",
+)
+
+
+async def _first_full(rx: MocapReceiver, n: int = 5, within: float = 10.0) -> MocapObservation:
+    async with asyncio.timeout(within):
+        while True:
+            obs = await rx.slot.take_newer()
+            if obs.seq >= n and all(p is not None for p in (obs.bar, *obs.vehicles)):
+                return obs
+
+
+@contextlib.asynccontextmanager
+async def _emitting(server: QtmServer | NatNetServer, clock: WallClock) -> AsyncIterator[None]:
+    """The emitter streams POSES through `server` (started) until the block ends."""
+    await server.start()  # before the emitter: its run() then finds it started
+    emitter = MocapEmitter(source, ("127.0.0.1", 0), clock, EmitterConfig(rate_hz=100), sink=server)
+    task = asyncio.create_task(emitter.run())
+    try:
+        yield
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+
+
+@contextlib.asynccontextmanager
+async def _vendor(
+    backend: str, server_port: int, conv: SourceConvention, clock: WallClock
+) -> AsyncIterator[tuple[MocapReceiver, MotionCaptureClient]]:
+    """libmotioncapture's `backend` in flightapp's worker process, feeding its own receiver."""
+    rx = MocapReceiver(BODIES, clock)
+    opts = library_options(backend, "127.0.0.1", server_port, "127.0.0.1", {})
+    client = MotionCaptureClient(rx, backend, opts, conv, BODIES.names(), clock)
+    task = asyncio.create_task(client.run())
+    try:
+        yield rx, client
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+        await client.close()
+
+
+@needs_motioncapture
+@pytest.mark.asyncio
+async def test_libmotioncapture_qualisys_sdk_reads_the_qtm_emulator() -> None:
+    clock = WallClock()
+    server = QtmServer("127.0.0.1", 0, [p.name for p in POSES])
+    own_rx = MocapReceiver(BODIES, clock)
+    async with _emitting(server, clock):
+        own = asyncio.create_task(
+            QtmClient(own_rx, "127.0.0.1", server.port, SourceConvention(unit="mm")).run()
+        )
+        # the SDK's millimetres come out of the library in metres
+        async with _vendor("qualisys", server.port, SourceConvention(unit="m"), clock) as (rx, mc):
+            try:
+                check(await _first_full(rx), tol=1e-4)  # float32 mm -> m
+                check(await _first_full(own_rx), tol=1e-4)
+            finally:
+                own.cancel()
+                await asyncio.gather(own, return_exceptions=True)
+            assert mc.status.connected
+            assert not rx.counters.rejected
+    assert "Version 1.19" in server.commands  # the SDK's protocol version, not ours (1.25)
+    assert any("6DEuler" in c for c in server.commands)
+
+
+@needs_motioncapture
+@pytest.mark.asyncio
+@pytest.mark.parametrize("version", [(3, 1), (4, 1)])
+async def test_libmotioncapture_optitrack_reads_the_natnet_emulator(
+    version: tuple[int, int],
+) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        data_port = s.getsockname()[1]
+    group = "239.255.42.99"
+    clock = WallClock()
+    server = NatNetServer(
+        "127.0.0.1", 0, [p.name for p in POSES], version, multicast_group=group, data_port=data_port
+    )
+    own_rx = MocapReceiver(BODIES, clock)
+    async with _emitting(server, clock):
+        own = NatNetClient(own_rx, "127.0.0.1", server.command_port, data_port, group, "127.0.0.1")
+        await own.open()
+        # Motive's y-up metres, as the library hands them over
+        conv = SourceConvention(Y_UP, "m")
+        async with _vendor("optitrack", server.command_port, conv, clock) as (rx, mc):
+            try:
+                check(await _first_full(rx), tol=1e-6)
+                check(await _first_full(own_rx), tol=1e-6)
+            finally:
+                await own.close()
+            assert mc.status.connected
+            assert not rx.counters.rejected

@@ -31,6 +31,8 @@ class UdpSender:
         self.sent = 0
 
     async def start(self, local: tuple[str, int] = ("127.0.0.1", 0)) -> None:
+        if self.transport is not None:
+            return  # started already
         loop = asyncio.get_running_loop()
         self.transport, _ = await loop.create_datagram_endpoint(
             asyncio.DatagramProtocol, local_addr=local

@@ -83,6 +83,8 @@ class NatNetServer:
         )
 
     async def start(self) -> None:
+        if self._cmd is not None:
+            return  # started already (the SITL launch binds it before the emitter runs)
         loop = asyncio.get_running_loop()
         self._cmd, _ = await loop.create_datagram_endpoint(
             lambda: _Command(self), local_addr=(self.host, self.command_port)

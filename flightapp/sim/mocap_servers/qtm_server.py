@@ -1,9 +1,11 @@
 """A QTM real-time server emulator (protocol 1.x, little-endian port): 6D bodies over TCP or UDP.
 
-It answers what flightapp's client and Qualisys' own SDK (qtm-rt) send: the welcome string on
-connect, Version, QTMVersion, ByteOrder, GetState, GetParameters (6D or All), GetCurrentFrame,
-StreamFrames (AllFrames | Frequency:n | FrequencyDivisor:n, optional UDP[:addr]:port, components
-6D or 6DRes), StreamFrames Stop, TakeControl, ReleaseControl; anything else gets an error packet.
+It answers what flightapp's client, Qualisys' own SDK (qtm-rt) and Qualisys' C++ SDK (as bundled by
+libmotioncapture) send: the welcome string on connect, Version, QTMVersion, ByteOrder, GetState,
+GetParameters (6D or All), GetCurrentFrame, StreamFrames (AllFrames | Frequency:n |
+FrequencyDivisor:n, optional UDP[:addr]:port, components 6D, 6DRes, 6DEuler, 6DEulerRes, with 3D /
+3DNoLabels empty beside them), StreamFrames Stop, TakeControl, ReleaseControl; anything else gets
+an error packet.
 Layouts: flightapp.mocap.qualisys.
 """
 
@@ -17,11 +19,13 @@ from dataclasses import dataclass
 
 from flightapp.mocap.conventions import Mat3, SourceConvention, quat_to_matrix
 from flightapp.mocap.qualisys import (
+    COMPONENT_NAMES,
     HEADER,
     WELCOME,
+    ComponentType,
     PacketType,
     QtmEvent,
-    encode_6d_packet,
+    encode_data_packet,
     packet,
     parameters_xml,
     parse_string,
@@ -40,7 +44,7 @@ class _Stream:
     every: int = 1  # FrequencyDivisor
     period_us: int = 0  # Frequency:n
     last_us: int | None = None
-    residual: bool = False
+    components: tuple[ComponentType, ...] = (ComponentType.C6D,)
     count: int = 0
 
 
@@ -60,12 +64,15 @@ class QtmServer:
         self.version = version
         self._server: asyncio.Server | None = None
         self._clients: dict[asyncio.StreamWriter, _Stream | None] = {}
+        self._versions: dict[asyncio.StreamWriter, str] = {}  # protocol version set per client
         self._udp = UdpSender()
         self._last: MocapFrame | None = None
         self.commands: list[str] = []
         self.frames_sent = 0
 
     async def start(self) -> None:
+        if self._server is not None:
+            return  # started already (the SITL launch binds it before the emitter runs)
         self._server = await asyncio.start_server(self._handle, self.host, self.port)
         self.port = int(self._server.sockets[0].getsockname()[1])
         await self._udp.start((self.host, 0))
@@ -91,16 +98,18 @@ class QtmServer:
                 )
         return out
 
-    def encode(self, frame: MocapFrame, residual: bool = False) -> bytes:
-        return encode_6d_packet(
-            frame.frame_number, frame.timestamp_us, self._bodies(frame), residual
+    def encode(
+        self, frame: MocapFrame, components: tuple[ComponentType, ...] = (ComponentType.C6D,)
+    ) -> bytes:
+        return encode_data_packet(
+            frame.frame_number, frame.timestamp_us, self._bodies(frame), components
         )
 
     def send(self, frame: MocapFrame) -> None:
         if not self.names:
             self.names = [b.name for b in frame.bodies]
         self._last = frame
-        cache: dict[bool, bytes] = {}
+        cache: dict[tuple[ComponentType, ...], bytes] = {}
         for w, st in list(self._clients.items()):
             if st is None:
                 continue
@@ -114,9 +123,9 @@ class QtmServer:
             ):
                 continue
             st.last_us = frame.timestamp_us
-            data = cache.get(st.residual)
+            data = cache.get(st.components)
             if data is None:
-                data = cache[st.residual] = self.encode(frame, st.residual)
+                data = cache[st.components] = self.encode(frame, st.components)
             if st.udp is not None:
                 self._udp.sendto(data, st.udp)
             elif not w.is_closing():
@@ -153,6 +162,7 @@ class QtmServer:
             pass
         finally:
             self._clients.pop(writer, None)
+            self._versions.pop(writer, None)
             writer.close()
             with contextlib.suppress(OSError, ConnectionError):
                 await writer.wait_closed()
@@ -171,9 +181,10 @@ class QtmServer:
 
         if cmd == "version":
             if args:
+                self._versions[w] = words[1]
                 reply(f"Version set to {words[1]}")
             else:
-                reply(f"Version is {self.version}")
+                reply(f"Version is {self._versions.get(w, self.version)}")
         elif cmd == "qtmversion":
             reply("QTM Version is 2024.2 (flightapp emulator)")
         elif cmd == "byteorder":
@@ -184,16 +195,19 @@ class QtmServer:
             if not args or not ({"6d", "all"} & set(args)):
                 error("Parse error")
             else:
-                w.write(string_packet(PacketType.XML, parameters_xml(self.names, self.version)))
+                version = self._versions.get(w, self.version)
+                w.write(string_packet(PacketType.XML, parameters_xml(self.names, version)))
         elif cmd in ("takecontrol", "releasecontrol"):
             reply("You are now master" if cmd == "takecontrol" else "You are now a regular client")
         elif cmd == "getcurrentframe":
             if self._last is None:
                 w.write(packet(PacketType.NO_MORE_DATA, b""))
-            elif not ({"6d", "6dres"} & set(args)):
-                error("Parse error")
             else:
-                w.write(self.encode(self._last, "6dres" in args))
+                comps = _components(args)
+                if comps is None:
+                    error("Parse error")
+                else:
+                    w.write(self.encode(self._last, comps))
         elif cmd == "streamframes":
             self._stream(w, args, peer, error)
         else:
@@ -207,7 +221,7 @@ class QtmServer:
             self._clients[w] = None
             return
         st = _Stream(w)
-        comps: set[str] = set()
+        names: list[str] = []
         for a in args:
             if a == "allframes":
                 pass
@@ -236,11 +250,12 @@ class QtmServer:
                     error("Parse error")
                     return
             else:
-                comps.add(a)
-        if not comps or not comps <= {"6d", "6dres"}:
-            error("Unknown component" if comps else "Parse error")
+                names.append(a)
+        comps = _components(names)
+        if comps is None:
+            error("Unknown component" if names else "Parse error")
             return
-        st.residual = "6dres" in comps
+        st.components = comps
         self._clients[w] = st
 
     async def close(self) -> None:
@@ -252,3 +267,15 @@ class QtmServer:
                 await asyncio.wait_for(self._server.wait_closed(), 1.0)
             self._server = None
         self._udp.close()
+
+
+def _components(names: Sequence[str]) -> tuple[ComponentType, ...] | None:
+    """The requested components in request order (3D ones carry no markers), or None when none is
+    a 6D component or one is unknown."""
+    try:
+        comps = tuple(dict.fromkeys(COMPONENT_NAMES[n] for n in names))
+    except KeyError:
+        return None
+    if not any(c not in (ComponentType.C3D, ComponentType.C3D_NO_LABELS) for c in comps):
+        return None
+    return comps

@@ -659,7 +659,10 @@ def _add_mocap(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     add_mission_arguments(p)
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument(
-        "--sim", action="store_true", help="SITL wire format on 127.0.0.1 (next to `flightapp sim`)"
+        "--sim",
+        action="store_true",
+        help="start the SITL world as `flightapp fly --sim` does and view its stream through the "
+        "configured system's emulator and adapter",
     )
     p.add_argument("--port", type=int, default=None, help="override the local UDP port")
     p.add_argument("--no-tui", action="store_true", help="plain text once a second")

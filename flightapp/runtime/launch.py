@@ -152,16 +152,31 @@ async def fly(
     link_settings(mission, None, opts.backends, keys)
     inbox = inbox or CommandInbox()
     log_path = default_log_path(mission, opts.log_dir)
-    flight_log = FlightLogWriter(log_path, metadata={"mission": mission.name, "sim": str(opts.sim)})
-    tlogs = tuple(TlogWriter(log_path.with_suffix(f".{vid}.tlog")) for vid in mission.vehicle_ids)
-    from flightapp.mocap.adapters import MocapConfigError, make_mocap_source
+    from flightapp.mocap.adapters import MocapConfigError, make_mocap_source, mocap_labels
 
+    system, adapter = mocap_labels(mission)
+    flight_log = FlightLogWriter(
+        log_path,
+        metadata={
+            "mission": mission.name,
+            "sim": str(opts.sim),
+            "mocap_system": system,
+            "mocap_adapter": adapter,
+        },
+    )
+    tlogs = tuple(TlogWriter(log_path.with_suffix(f".{vid}.tlog")) for vid in mission.vehicle_ids)
+    sim_mocap = None
     try:
-        source = make_mocap_source(
-            mission, clock, sim=opts.sim, port=0 if (opts.sim and opts.auto_ports) else None
-        )
-        mocap_port = await source.open()
-    except (MocapConfigError, OSError) as exc:
+        if opts.sim:  # the world streams through the emulator of the configured system
+            from flightapp.sim.mocap_servers.mission import open_sim_mocap_source
+
+            sim_mocap, source, mocap_port = await open_sim_mocap_source(
+                mission, clock, auto_ports=opts.auto_ports
+            )
+        else:
+            source = make_mocap_source(mission, clock)
+            mocap_port = await source.open()
+    except (MocapConfigError, OSError, ValueError) as exc:
         flight_log.close()
         raise LaunchError(f"mocap: {exc}") from exc
     receiver = source.receiver
@@ -184,7 +199,10 @@ async def fly(
             gcs_port=gcs_port,
             mocap_target=("127.0.0.1", mocap_port),
             signing_keys=keys,
+            mocap_sink=sim_mocap.sink if sim_mocap is not None else None,
         )
+        if sim_mocap is not None:
+            log.info("sim mocap: %s", sim_mocap.describe)
         urls = (f"udpin://127.0.0.1:{api_ports[0]}", f"udpin://127.0.0.1:{api_ports[1]}")
     settings = link_settings(mission, urls, opts.backends, keys)
     links = (make_link(settings[0], clock, tlogs[0]), make_link(settings[1], clock, tlogs[1]))

@@ -32,6 +32,7 @@ from flightapp.sim.autopilot import (
     RejectOffboard,
 )
 from flightapp.sim.mocap_emitter import EmitterConfig, MocapEmitter
+from flightapp.sim.mocap_servers.base import FrameSink
 from flightapp.sim.physics import (
     Body,
     BodyPose,
@@ -102,6 +103,7 @@ class SimWorld:
         seed: int | None = None,
         k_r_actual: tuple[float, float] | None = None,
         signing_keys: tuple[bytes | None, bytes | None] = (None, None),
+        mocap_sink: FrameSink | None = None,
     ) -> None:
         self.mission = mission
         self.clock = clock
@@ -162,6 +164,7 @@ class SimWorld:
                 latency_s=simc.mocap_latency_s if simc is not None else 0.002,
                 seed=self.seed,
             ),
+            sink=mocap_sink,  # the configured system's emulator (None: the SITL wire format)
         )
         self.autopilots: list[MockAutopilot] = []
         for i, v in enumerate(cfg.vehicles):

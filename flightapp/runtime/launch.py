@@ -178,6 +178,8 @@ async def fly(
             mocap_port = await source.open()
     except (MocapConfigError, OSError, ValueError) as exc:
         flight_log.close()
+        for tl in tlogs:
+            tl.close()
         raise LaunchError(f"mocap: {exc}") from exc
     receiver = source.receiver
     for line in source.describe:

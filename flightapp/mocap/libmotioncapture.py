@@ -30,23 +30,25 @@ import importlib.util
 import json
 import logging
 import math
-import struct
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from flightapp.clock import Clock
 from flightapp.mocap.conventions import SourceConvention
+from flightapp.mocap.libmotioncapture_worker import (
+    COUNT,
+    NAME_LEN,
+    POSE,
+    RECORD,
+    RawBody,
+)
 from flightapp.mocap.receiver import MocapReceiver, ProtocolError
 from flightapp.mocap.wire import MocapFrame, RigidBodyPose
 
 log = logging.getLogger(__name__)
 
 BACKENDS = ("vicon", "vrpn", "qualisys", "optitrack")
-RECORD = struct.Struct("<cI")
-COUNT = struct.Struct("<I")
-NAME_LEN = struct.Struct("<H")
-POSE = struct.Struct("<7d")
 MAX_RECORD = 1 << 20
 QUAT_NORM_TOL = 1e-3
 INSTALL_HINT = "pip install 'flightapp[motioncapture]'"
@@ -68,28 +70,6 @@ def require() -> None:
 
 
 # ------------------------------------------------------------------ records
-@dataclass(frozen=True, slots=True)
-class RawBody:
-    """One body as the library gives it: its name, position [m] and quaternion (w, x, y, z), in the
-    source's axes."""
-
-    name: str
-    position: tuple[float, float, float]
-    quaternion: tuple[float, float, float, float]
-
-
-def encode_record(kind: bytes, payload: bytes) -> bytes:
-    return RECORD.pack(kind, len(payload)) + payload
-
-
-def encode_bodies(bodies: Sequence[RawBody]) -> bytes:
-    parts = [COUNT.pack(len(bodies))]
-    for b in bodies:
-        name = b.name.encode("utf-8")
-        parts.append(NAME_LEN.pack(len(name)) + name + POSE.pack(*b.position, *b.quaternion))
-    return encode_record(b"F", b"".join(parts))
-
-
 def decode_bodies(payload: bytes) -> tuple[RawBody, ...]:
     """A frame record's payload -> its bodies. Strict: every byte accounted for."""
     if len(payload) < COUNT.size:

@@ -5,16 +5,45 @@ per frame on stdout until the connection fails.
 
 Only the named bodies are sent (all of them without names). The library's own prints (its C++
 code writes to stdout) are moved to stderr first, so that stdout carries nothing but records.
+The record format lives here, and this module imports nothing heavy: the worker starts fast.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import struct
 import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, BinaryIO
 
-from flightapp.mocap.libmotioncapture import RawBody, encode_bodies, encode_record
+RECORD = struct.Struct("<cI")
+COUNT = struct.Struct("<I")
+NAME_LEN = struct.Struct("<H")
+POSE = struct.Struct("<7d")
+
+
+@dataclass(frozen=True, slots=True)
+class RawBody:
+    """One body as the library gives it: its name, position [m] and quaternion (w, x, y, z), in the
+    source's axes."""
+
+    name: str
+    position: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float]
+
+
+def encode_record(kind: bytes, payload: bytes) -> bytes:
+    return RECORD.pack(kind, len(payload)) + payload
+
+
+def encode_bodies(bodies: Sequence[RawBody]) -> bytes:
+    parts = [COUNT.pack(len(bodies))]
+    for b in bodies:
+        name = b.name.encode("utf-8")
+        parts.append(NAME_LEN.pack(len(name)) + name + POSE.pack(*b.position, *b.quaternion))
+    return encode_record(b"F", b"".join(parts))
 
 
 def _bodies(rigid_bodies: dict[str, Any], names: frozenset[str]) -> list[RawBody]:

@@ -32,8 +32,8 @@ S = math.sqrt(0.5)
 def _records(data: bytes) -> list[tuple[bytes, bytes]]:
     out, pos = [], 0
     while pos < len(data):
-        kind, n = lmc.RECORD.unpack_from(data, pos)
-        pos += lmc.RECORD.size
+        kind, n = worker.RECORD.unpack_from(data, pos)
+        pos += worker.RECORD.size
         out.append((kind, data[pos : pos + n]))
         pos += n
     return out
@@ -42,10 +42,10 @@ def _records(data: bytes) -> list[tuple[bytes, bytes]]:
 # ---------------------------------------------------------------- records and frames
 def test_body_records_round_trip_and_truncation_is_rejected_by_reason() -> None:
     bodies = (
-        lmc.RawBody("bar", (0.1, -0.2, 0.3), (1.0, 0.0, 0.0, 0.0)),
-        lmc.RawBody("crazyflie_über_long_name_07", (1.0, 2.0, 3.0), (S, 0.0, S, 0.0)),
+        worker.RawBody("bar", (0.1, -0.2, 0.3), (1.0, 0.0, 0.0, 0.0)),
+        worker.RawBody("crazyflie_über_long_name_07", (1.0, 2.0, 3.0), (S, 0.0, S, 0.0)),
     )
-    rec = lmc.encode_bodies(bodies)
+    rec = worker.encode_bodies(bodies)
     ((kind, payload),) = _records(rec)
     assert kind == b"F"
     assert lmc.decode_bodies(payload) == bodies
@@ -60,8 +60,8 @@ def test_body_records_round_trip_and_truncation_is_rejected_by_reason() -> None:
 
 def test_frames_are_numbered_and_stamped_by_us_in_the_configured_convention() -> None:
     raw = [
-        lmc.RawBody("tarot", (1.0, 2.0, 3.0), (S, 0.0, S, 0.0)),  # yaw 90 deg about y-up's up
-        lmc.RawBody("bar", (math.nan,) * 3, (math.nan,) * 4),  # the Qualisys SDK's untracked body
+        worker.RawBody("tarot", (1.0, 2.0, 3.0), (S, 0.0, S, 0.0)),  # yaw 90 deg about y-up's up
+        worker.RawBody("bar", (math.nan,) * 3, (math.nan,) * 4),  # the Qualisys SDK's untracked body
     ]
     f = lmc.to_frame(41, 12.5, raw, BODIES.names(), SourceConvention(Y_UP, "m"))
     assert f.frame_number == 41
@@ -73,7 +73,7 @@ def test_frames_are_numbered_and_stamped_by_us_in_the_configured_convention() ->
     assert tarot.quaternion == pytest.approx((S, 0.0, 0.0, S))  # yaw about world z
     assert not bar.valid
     with pytest.raises(ProtocolError) as e:
-        lmc.to_frame(0, 0.0, [lmc.RawBody("bar", (0, 0, 0), (0.9, 0, 0, 0))], ("bar",), Y_UP_M)
+        lmc.to_frame(0, 0.0, [worker.RawBody("bar", (0, 0, 0), (0.9, 0, 0, 0))], ("bar",), Y_UP_M)
     assert e.value.reason == "bad_quaternion"
 
 
@@ -129,7 +129,7 @@ def test_worker_sends_the_named_bodies_and_reports_failures(
     recs = _records(out.getvalue())
     assert [k for k, _ in recs] == [b"C", b"F", b"F", b"E"]
     assert lmc.decode_bodies(recs[1][1]) == (
-        lmc.RawBody("bar", (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0)),
+        worker.RawBody("bar", (1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0)),
     )
     assert recs[3][1] == b"RuntimeError: server gone"
     assert seen == [("qualisys", {"hostname": "h"})]

@@ -10,6 +10,7 @@ The record format lives here, and this module imports nothing heavy: the worker 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import struct
@@ -82,10 +83,24 @@ def serve(backend: str, options: dict[str, str], names: frozenset[str], out: Bin
         return 1
 
 
+def _die_with_parent() -> None:
+    """Linux: SIGTERM when the flight process dies, even SIGKILLed, so that no worker outlives it
+    (a worker blocked in waitForNextFrame() would never notice; Qualisys' SDK holds UDP 6734)."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+
+
 def main(argv: list[str]) -> int:
     if len(argv) < 2:
         print(__doc__, file=sys.stderr)
         return 2
+    _die_with_parent()
     backend, options = argv[0], json.loads(argv[1])
     data = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # the C++ library's prints go to stderr

@@ -5,6 +5,7 @@ The worker runs for real where the package is installed (its `mock` backend need
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import io
 import math
 import sys
@@ -61,7 +62,9 @@ def test_body_records_round_trip_and_truncation_is_rejected_by_reason() -> None:
 def test_frames_are_numbered_and_stamped_by_us_in_the_configured_convention() -> None:
     raw = [
         worker.RawBody("tarot", (1.0, 2.0, 3.0), (S, 0.0, S, 0.0)),  # yaw 90 deg about y-up's up
-        worker.RawBody("bar", (math.nan,) * 3, (math.nan,) * 4),  # the Qualisys SDK's untracked body
+        worker.RawBody(
+            "bar", (math.nan,) * 3, (math.nan,) * 4
+        ),  # the Qualisys SDK's untracked body
     ]
     f = lmc.to_frame(41, 12.5, raw, BODIES.names(), SourceConvention(Y_UP, "m"))
     assert f.frame_number == 41
@@ -226,3 +229,52 @@ def test_missing_extra_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None
         MocapConfigError, match=r"not installed \(pip install 'flightapp\[motioncapture\]'\)"
     ):
         make_mocap_source(load_mission(HOVER, [MC % ("vicon", "")]), WallClock())
+
+
+@needs_motioncapture
+@pytest.mark.timeout(60)
+def test_worker_dies_with_its_parent_even_when_the_parent_is_killed() -> None:
+    import os
+    import signal
+    import subprocess
+    import time
+
+    # a parent that starts the worker (mock backend: it would stream forever), prints its pid, waits
+    parent = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import subprocess, sys, time\n"
+            "w = subprocess.Popen([sys.executable, '-m', 'flightapp.mocap.libmotioncapture_worker',"
+            " 'mock', '{\"rate\": \"100\"}'], stdout=subprocess.DEVNULL)\n"
+            "print(w.pid, flush=True)\n"
+            "time.sleep(60)\n",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert parent.stdout is not None
+        pid = int(parent.stdout.readline())
+        time.sleep(1.0)  # the worker is up and streaming
+        os.kill(pid, 0)  # alive
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(pid, os.WNOHANG)
+            time.sleep(0.05)
+        else:
+            os.kill(pid, signal.SIGKILL)
+            pytest.fail("the worker outlived its killed parent")
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        if parent.stdout is not None:
+            parent.stdout.close()

@@ -122,3 +122,19 @@ def test_run_liveview_refuses_an_unusable_section(capsys: pytest.CaptureFixture[
     m = load_mission(PAPER)  # qualisys without a host
     assert run_liveview(m, SimpleNamespace(duration=0.1, sim=False)) == 2
     assert "mocap.host" in capsys.readouterr().out
+
+
+def test_mocap_sim_starts_the_world_and_views_it_through_the_systems_adapter(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # the paper mission says qualisys (without a host): --sim needs none, the world serves QTM RT
+    m = load_mission(PAPER)
+    assert run_liveview(m, SimpleNamespace(duration=2.0, sim=True, no_tui=True, port=None)) == 0
+    out = capsys.readouterr().out
+    assert "QTM RT 1.25 at tcp 127.0.0.1:" in out
+    assert "[SITL emulator]" in out
+    assert "the SITL world streams through the QTM RT emulator" in out
+    assert "rejected: none" in out
+    # the bar lies on the ground at the plan's first pose: tracked, at z ~ 0
+    rows = [ln for ln in out.splitlines() if ln.startswith("bar | bar | yes |")]
+    assert rows, out

@@ -173,6 +173,22 @@ class GateRecord(_Record, frozen=True, kw_only=True):
         return cls(bodies=(bodies[0], bodies[1], bodies[2]))
 
 
+class MocapSummaryRecord(_Record, frozen=True, kw_only=True):
+    """The summary's `mocap` object: the system configured, the adapter that received the frames,
+    and its counts (flightapp.mocap.receiver.MocapSummary)."""
+
+    system: str
+    adapter: str
+    frames_accepted: int
+    frames_skipped: int
+    frames_missed: int
+    stale: int
+    rejected: dict[str, int]
+    gate_rejected: dict[str, int]
+    dropouts: dict[str, int]
+    restarts: int
+
+
 class SummaryRecord(_Record, frozen=True, kw_only=True):
     """/summary, once at the end: the flight summary (docs/runtime.md, "Summary"; without `sim`)."""
 
@@ -187,6 +203,7 @@ class SummaryRecord(_Record, frozen=True, kw_only=True):
     tension_max_N: dict[str, F]
     events: tuple[EventRecord, ...]
     log: str | None
+    mocap: MocapSummaryRecord | None = None  # absent in logs written before it existed
 
     @property
     def vehicle_ids(self) -> tuple[str, ...]:
@@ -287,6 +304,20 @@ def summary_record(s: FlightSummary) -> SummaryRecord:
         tension_max_N=dict(s.tension_max_N),
         events=tuple(event_record(e) for e in s.events),
         log=s.log,
+        mocap=None
+        if s.mocap is None
+        else MocapSummaryRecord(
+            system=s.mocap.system,
+            adapter=s.mocap.adapter,
+            frames_accepted=s.mocap.frames_accepted,
+            frames_skipped=s.mocap.frames_skipped,
+            frames_missed=s.mocap.frames_missed,
+            stale=s.mocap.stale,
+            rejected=dict(s.mocap.rejected),
+            gate_rejected=dict(s.mocap.gate_rejected),
+            dropouts=dict(s.mocap.dropouts),
+            restarts=s.mocap.restarts,
+        ),
     )
 
 

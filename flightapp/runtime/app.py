@@ -434,6 +434,7 @@ class FlightRuntime:
             self.events,
             self.t_rel(),
             str(self.log.path) if self.log is not None else None,
+            self.receiver.summary(self.estimator.gate_counts(self.receiver.bodies.names())),
         )
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from flightapp.core.control import bar_mass_from_xi
 from flightapp.flight.profile import MotionProfile, Phase
+from flightapp.mocap.receiver import MocapSummary
 from flightapp.runtime.events import FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.sequencer import FlightState, SequencedVehicle, Sequencer
 from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot
@@ -147,6 +148,7 @@ def summary(
     events: Sequence[FlightEvent],
     duration_s: float,
     log: str | None,
+    mocap: MocapSummary | None = None,
 ) -> FlightSummary:
     ids = [v.vid for v in vehicles]
     tmin = {ids[i]: (r.lo if math.isfinite(r.lo) else None) for i, r in enumerate(stats.tensions)}
@@ -171,4 +173,5 @@ def summary(
         tension_max_N=tmax,
         events=tuple(events),
         log=log,
+        mocap=mocap,
     )

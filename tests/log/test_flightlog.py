@@ -7,6 +7,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -270,3 +271,25 @@ def test_tlog_is_readable_by_pymavlink(tmp_path: Path) -> None:
     finally:
         log.close()
     assert got == [(k, 1_700_000_000 + k) for k in range(5)]
+
+
+def test_the_summary_record_keeps_the_mocap_summary() -> None:
+    """The log's /summary says which mocap system and adapter received the frames, as the
+    --summary file does (and a summary without one decodes with mocap None)."""
+    from flightapp.log.records import SUMMARY, encode_record, summary_record
+    from flightapp.mocap.receiver import MocapSummary
+    from flightapp.runtime.events import FlightSummary
+
+    mocap = MocapSummary(
+        "qualisys", "flightapp QtmClient", 4102, 3, 1, 0, {"short": 2}, {"bar": 1}, {"tarot": 10}, 0
+    )
+    base = FlightSummary(
+        True, False, None, 59.0, 0.05, 0.001, 0.1, {"a": 1.0}, {"a": 9.0}, (), None, mocap=mocap
+    )
+    rec = SUMMARY.decoder().decode(encode_record(summary_record(base)))
+    assert rec.mocap is not None
+    assert (rec.mocap.system, rec.mocap.adapter) == ("qualisys", "flightapp QtmClient")
+    assert rec.mocap.dropouts == {"tarot": 10}
+    assert rec.mocap.rejected == {"short": 2}
+    bare = replace(base, mocap=None)
+    assert SUMMARY.decoder().decode(encode_record(summary_record(bare))).mocap is None

@@ -44,6 +44,7 @@ from flightapp.flight.profile import MotionProfile, Phase, ProfileTiming
 from flightapp.links.base import VehicleLink
 from flightapp.log.flightlog import FlightLogWriter
 from flightapp.log.records import (
+    ControlRecord,
     FlightRecord,
     GateRecord,
     control_record,
@@ -200,8 +201,10 @@ class FlightRuntime:
         self.control.on_phase = self._phase_event
         self.control.on_reacquired = self._note_reacquired
         self.control.supervise = self._supervise_cycle
-        if flight_log is not None:
-            self.control.on_record = self._record_cycle
+        # every cycle that sent builds its /control record: the log stores it, and the live
+        # snapshot shows it through the same view as a replay (runtime.snapshot.cycle_view)
+        self.control.on_record = self._record_cycle
+        self.last_record: ControlRecord | None = None
 
     # -- events and records ---------------------------------------------------------------
     @property
@@ -331,7 +334,6 @@ class FlightRuntime:
                 self.event(EventKind.FAULT, f"mocap: {name} jumped; re-acquired at its new pose")
 
     def _record_cycle(self, r: CycleResult) -> None:
-        assert self.log is not None
         assert r.setpoints is not None
         assert r.latency is not None
         profile = self.profile
@@ -340,7 +342,9 @@ class FlightRuntime:
             r.t, profile.phase, r.obs, r.est, r.command, out, r.setpoints, r.latency,
             profile.plan_time(r.t),
         )  # fmt: skip
-        self.record("/control", self.log.encode(rec))
+        self.last_record = rec
+        if self.log is not None:
+            self.record("/control", self.log.encode(rec))
 
     # -- tasks -------------------------------------------------------------------------------
     async def _vision_task(self) -> None:

@@ -8,15 +8,12 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from flightapp.core.control import bar_mass_from_xi
 from flightapp.flight.profile import MotionProfile, Phase
 from flightapp.mocap.receiver import MocapSummary
 from flightapp.runtime.events import FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.sequencer import FlightState, SequencedVehicle, Sequencer
-from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot
-from flightapp.runtime.supervision import bar_pitch_deg, t3
+from flightapp.runtime.snapshot import CycleView, FlightSnapshot, VehicleSnapshot, cycle_view
 
 if TYPE_CHECKING:
     from flightapp.runtime.app import FlightRuntime
@@ -34,22 +31,18 @@ def safety_state(rt: FlightRuntime) -> tuple[str, str]:
         return "LANDING", "plan complete"
     if profile.holding:
         return "HOLD", "operator hold"
-    res = rt.control.latest
-    out = res.output if res is not None else None
-    if out is not None:
-        warn = [
-            f"{v.vid}: {what}"
-            for v, sp, sat in zip(rt.vehicles, out.setpoints, out.saturation, strict=True)
-            for what, on in (
-                ("tilt limited", sp.tilt_limited),
-                ("thrust saturated", sp.thrust_saturated),
-                ("law saturated", sat.any),
-            )
-            if on
-        ]
-        if warn:
-            return "WARN", "; ".join(warn)
+    view = _last_cycle_view(rt)
+    if view is not None and view.warnings:
+        return "WARN", "; ".join(view.warnings)
     return "OK", ""
+
+
+def _last_cycle_view(rt: FlightRuntime) -> CycleView | None:
+    """The newest cycle as a replay of the log would show it: the same record, the same view."""
+    rec = rt.last_record
+    if rec is None:
+        return None
+    return cycle_view(rec, (rt.vehicles[0].vid, rt.vehicles[1].vid))
 
 
 def bar_mass_estimate(rt: FlightRuntime) -> float | None:
@@ -73,10 +66,12 @@ def snapshot(rt: FlightRuntime) -> FlightSnapshot:
     plan_t = profile.plan_time(now)
     step, nxt = profile.step_labels(plan_t)
     offsets = rt.control.yaw_offsets
+    # the cycle's own fields as its /control record shows them (and so a replay of the log)
+    view = _last_cycle_view(rt)
     vs = []
     for i, v in enumerate(rt.vehicles):
         ls = v.link.status()
-        sp = out.setpoints[i] if out is not None else None
+        cv = None if view is None else view.vehicles[i]
         vs.append(
             VehicleSnapshot(
                 vehicle_id=v.vid,
@@ -92,14 +87,14 @@ def snapshot(rt: FlightRuntime) -> FlightSnapshot:
                 mocap_age_s=None
                 if est is None or not est.vehicles[i].seen
                 else est.vehicles[i].age + (now - est.t),
-                position=None if est is None else t3(est.vehicles[i].position),
+                position=None if cv is None else cv.position,
                 position_error_m=None if out is None else out.vehicle_errors[i],
-                thrust=None if sp is None else sp.thrust,
-                thrust_n=None if sp is None else sp.thrust_n,
-                thrust_saturated=bool(sp is not None and sp.thrust_saturated),
-                tilt_deg=None if sp is None else math.degrees(sp.tilt),
-                tilt_limited=bool(sp is not None and sp.tilt_limited),
-                xi=rt.controller.xi[i],
+                thrust=None if cv is None else cv.thrust,
+                thrust_n=None if cv is None else cv.thrust_n,
+                thrust_saturated=cv is not None and cv.thrust_saturated,
+                tilt_deg=None if cv is None else cv.tilt_deg,
+                tilt_limited=cv is not None and cv.tilt_limited,
+                xi=rt.controller.xi[i] if cv is None or cv.xi is None else cv.xi,
                 yaw_offset_deg=math.degrees(offsets[i]),
             )
         )
@@ -107,7 +102,6 @@ def snapshot(rt: FlightRuntime) -> FlightSnapshot:
     lat = sorted(rt.control.latencies)
     ft = rt.control.frame_times
     rate = (len(ft) - 1) / (ft[-1] - ft[0]) if len(ft) > 2 and ft[-1] > ft[0] else None
-    n = est.n if est is not None else None
     return FlightSnapshot(
         t=now - rt.t0,
         mission=rt.mission.name,
@@ -118,14 +112,14 @@ def snapshot(rt: FlightRuntime) -> FlightSnapshot:
         safety_reason=reason,
         step=step,
         next_step=nxt,
-        bar_position=None if est is None else t3(est.bar.position),
+        bar_position=None if view is None else view.bar_position,
         reference_position=ref.position if flying else None,
-        bar_yaw_deg=None if n is None else math.degrees(math.atan2(float(n[1]), float(n[0]))),
+        bar_yaw_deg=None if view is None else view.bar_yaw_deg,
         reference_yaw_deg=math.degrees(ref.yaw) if flying else None,
-        bar_pitch_deg=None if n is None else bar_pitch_deg(n),
-        position_error_m=None if out is None else float(np.linalg.norm(out.position_error)),
-        yaw_error_deg=None if out is None else math.degrees(out.yaw_error),
-        tensions_n=None if out is None else (float(out.tensions[0]), float(out.tensions[1])),
+        bar_pitch_deg=None if view is None else view.bar_pitch_deg,
+        position_error_m=None if view is None else view.position_error_m,
+        yaw_error_deg=None if view is None else view.yaw_error_deg,
+        tensions_n=None if view is None else view.tensions_n,
         tension_limits_n=rt.tension_limits,
         bar_mass_config_kg=rt.params.m,
         bar_mass_estimate_kg=bar_mass_estimate(rt),

@@ -253,3 +253,104 @@ def xi_star_saturated(
             return None
         out.append(yi * s_i / math.sqrt(s_i * s_i - yi * yi))
     return out[0], out[1]
+
+
+# -- Moving references: the tracking extension (docs/paper-corrections.md, "Moving references") --
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceRates:
+    """Time derivatives of a moving bar reference (p*(t), psi*(t)), world frame z-up, SI.
+
+    All zero (the default) is a constant reference: then `control_law` is exactly the paper's law
+    of section IV. Not part of the paper: see `tracking_feedforward`.
+    """
+
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # p*' [m/s]
+    acceleration: tuple[float, float, float] = (0.0, 0.0, 0.0)  # p*'' [m/s^2]
+    yaw_rate: float = 0.0  # psi*' [rad/s]
+    yaw_accel: float = 0.0  # psi*'' [rad/s^2]
+
+    @property
+    def is_zero(self) -> bool:
+        return (
+            not any(self.velocity)
+            and not any(self.acceleration)
+            and self.yaw_rate == 0.0
+            and self.yaw_accel == 0.0
+        )
+
+
+ZERO_RATES = ReferenceRates()
+
+
+def vehicle_reference_rates(
+    params: SystemParams, ref: BarReference, rates: ReferenceRates
+) -> tuple[tuple[NDArray[np.floating], NDArray[np.floating]], tuple[NDArray[np.floating], ...]]:
+    """((v_1*, v_2*), (a_1*, a_2*)): the derivatives of p_i*(t) = p*(t) + R_z(psi*(t)) d_i e1 + l_i e3.
+
+    With b_1 = R_z(psi*) e1 = n* and b_2 = R_z(psi*) e2 (b_1' = psi*' b_2, b_2' = -psi*' b_1):
+        v_i* = p*' + d_i psi*' b_2,    a_i* = p*'' + d_i (psi*'' b_2 - psi*'^2 b_1).
+    """
+    c, s = math.cos(ref.yaw), math.sin(ref.yaw)
+    b1, b2 = np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+    v, a = np.asarray(rates.velocity, dtype=float), np.asarray(rates.acceleration, dtype=float)
+    w, wd = rates.yaw_rate, rates.yaw_accel
+    vs, acc = [], []
+    for vp in params.vehicles:
+        vs.append(v + vp.d * w * b2)
+        acc.append(a + vp.d * (wd * b2 - w * w * b1))
+    return (vs[0], vs[1]), (acc[0], acc[1])
+
+
+def tracking_feedforward(
+    params: SystemParams, ref: BarReference, rates: ReferenceRates, m_hat: float
+) -> NDArray[np.floating]:
+    """The forces (u_1, u_2) [N, world] that move the system along the reference, on top of eq. 11.
+
+    Vehicle i accelerates with a_i* (its own m_i a_i*) and carries its share of the bar's: the
+    cables must give the bar m a* and the torque J psi*'' e3, so (thin bar, cables vertical at the
+    reference) their extra forces F_i satisfy F_1 + F_2 = m a* and d_1 F_1 + d_2 F_2 = J psi*'' b_2
+    (b_2 = R_z(psi*) e2), whence
+        F_i = (m a* d_j - J psi*'' b_2)/(d_j - d_i)   (j != i),
+    the same split d_j/(d_j - d_i) as the bar's weight in eq. 11. The bar's mass and inertia are the
+    expected ones: m_hat, and J scaled by m_hat/m (an unknown bar is an unknown rigid body).
+    Zero for a constant reference. Vertical moves (take-off, landing) keep the cables vertical,
+    so there the feedforward is exact; horizontal accelerations tilt the cables by ~|a*|/g, which
+    the feedback takes up.
+    """
+    (_, acc) = vehicle_reference_rates(params, ref, rates)
+    c, s = math.cos(ref.yaw), math.sin(ref.yaw)
+    b2 = np.array([-s, c, 0.0])
+    a_bar = np.asarray(rates.acceleration, dtype=float)
+    J_hat = params.J * (m_hat / params.m)
+    out = np.empty(6)
+    for i in (0, 1):
+        di, dj = params.vehicles[i].d, params.vehicles[1 - i].d
+        F = (m_hat * dj * a_bar - J_hat * rates.yaw_accel * b2) / (dj - di)
+        out[3 * i : 3 * i + 3] = params.vehicles[i].mass * acc[i] + F
+    return out
+
+
+def control_law_tracking(
+    z_world: Array, ref: BarReference, rates: ReferenceRates, cfg: ControllerConfig
+) -> ControlOutput:
+    """u^cl for a moving reference: the paper's law on the velocity errors, plus the feedforward.
+
+    The derivative terms of eqs. 13/14 act on v_i - v_i*(t) and on e3.w - psi*'(t) instead of v_i
+    and e3.w (the proportional and integral terms already act on p_i - p_i*(t)), and
+    `tracking_feedforward` is added to eq. 11's u*|_{m = m_hat}. For zero rates this returns
+    `control_law(z_world, ref, cfg)` itself (no arithmetic is added), so every statement about the
+    paper's law -- the equilibrium of eq. 10, the linearization of section VI and the stability
+    certificate -- holds unchanged for constant references.
+    """
+    if rates.is_zero:
+        return control_law(z_world, ref, cfg)
+    (v1s, v2s), _ = vehicle_reference_rates(cfg.params, ref, rates)
+    z = np.array(z_world, copy=True)
+    z[M.V1] = z[M.V1] - v1s
+    z[M.V2] = z[M.V2] - v2s
+    z[M.W.start + 2] = z[M.W.start + 2] - rates.yaw_rate
+    out = control_law(z, ref, cfg)
+    ff = tracking_feedforward(cfg.params, ref, rates, cfg.m_hat)
+    return ControlOutput(u_world=out.u_world + ff, saturation=out.saturation)

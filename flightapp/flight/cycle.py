@@ -23,10 +23,13 @@ from numpy.typing import NDArray
 
 from flightapp.core import model as M
 from flightapp.core.control import (
+    ZERO_RATES,
     ControlOutput,
+    ReferenceRates,
     SaturationFlags,
-    control_law,
+    control_law_tracking,
     vehicle_reference_positions,
+    xi_star_saturated,
 )
 from flightapp.core.params import BarReference, ControllerConfig
 from flightapp.core.thrust import ThrustModel
@@ -55,6 +58,13 @@ class MotionCommand:
     integrate: bool = True  # run the integrators of eq. 8
     integral_scale: float = 1.0  # share of the integral term (ramped down when releasing the bar)
     yaw_hold: tuple[float, float] | None = None  # each vehicle's heading [rad, ENU]; None: keep
+    # the reference's velocity and acceleration (core.control.control_law_tracking); zero: the
+    # paper's law exactly
+    reference_rates: ReferenceRates = ZERO_RATES
+    # set the integrators, this cycle, to the values that carry a bar of this mass [kg] (eq. 15
+    # with m = integral_load); None: integrate as usual. LIFT uses it to pick up a bar whose mass
+    # the feedforward does not know (m_hat < m) while the ground still carries it.
+    integral_load: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,6 +124,25 @@ class FlightController:
             if abs(nxt) <= self.xi_limit or abs(nxt) < abs(self.xi[i]):
                 self.xi[i] = nxt
 
+    def _preload(self, t: float, cmd: MotionCommand) -> None:
+        """Put the weight of a bar of mass cmd.integral_load on the integrators: eq. 15 (corrected,
+        saturated form of eq. 14) with the feedforward's share m_hat * load_fraction. A load the
+        integral saturation cannot carry is capped at the anti-windup limit."""
+        assert cmd.integral_load is not None
+        self._t_last = t
+        cfg = self.cfg
+        m_ff = cfg.m_hat * min(1.0, max(0.0, cmd.load_fraction))
+        xi = xi_star_saturated(
+            cfg.params.with_bar_mass(cmd.integral_load), cfg.gains, m_ff, cfg.saturations.i_z
+        )
+        if xi is None:
+            xi = xi_star_saturated(
+                cfg.params.with_bar_mass(cmd.integral_load), cfg.gains, m_ff, None
+            )
+            assert xi is not None
+        lim = self.xi_limit
+        self.xi = [min(lim, max(-lim, x)) for x in xi]
+
     def step(self, t: float, est: StateEstimate, cmd: MotionCommand) -> CycleOutput:
         """One cycle: `step_setpoints` then `step_finish`."""
         self.step_setpoints(t, est, cmd)
@@ -128,7 +157,10 @@ class FlightController:
         ref = cmd.reference
         z = est.z((self.xi[0], self.xi[1]))
         targets = vehicle_reference_positions(self.cfg.params, ref)
-        self._integrate(t, z, targets, cmd)
+        if cmd.integral_load is None:
+            self._integrate(t, z, targets, cmd)
+        else:
+            self._preload(t, cmd)
         z_law = z.copy()
         for i in (0, 1):
             # subtracting the shared zero offset is exact: skip its numpy calls
@@ -141,7 +173,7 @@ class FlightController:
         cfg = self.cfg
         if cmd.load_fraction != 1.0:
             cfg = replace(cfg, m_hat=cfg.m_hat * min(1.0, max(0.0, cmd.load_fraction)))
-        out: ControlOutput = control_law(z_law, ref, cfg)
+        out: ControlOutput = control_law_tracking(z_law, ref, cmd.reference_rates, cfg)
         if cmd.yaw_hold is not None:
             self._yaw_hold = cmd.yaw_hold
         if self._yaw_hold is None:

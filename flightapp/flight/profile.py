@@ -5,11 +5,18 @@ Phases (all transitions logged by the runtime):
     TAKEOFF  vehicles climb from their ground spots to the taut points above the bar's attachments
              (cables slack on the way: the straight line stays inside the cable's reach), no bar load
     LIFT     the bar's weight is ramped into the feedforward (load_fraction 0 -> 1): tensions build
-             while the bar still touches the ground
+             while the bar still touches the ground. When the feedforward does not know the bar's
+             mass (m_hat < m), LIFT then picks the bar up: the weight put on the integrators
+             rises until the bar leaves the ground (seen by mocap), and ASCEND waits until the bar
+             hangs still a little above its ground pose (or lands, if the bar never lifts)
     ASCEND   the bar reference moves (min-jerk) from its ground pose to the plan's first pose;
              integrators on
     PLAN     the plan's references, on the plan's clock
     LOWER    the bar reference moves down to the ground under its current x, y and heading
+
+ASCEND, PLAN and LOWER give the reference's velocity and acceleration with it (MotionCommand.
+reference_rates, fed forward by core.control.control_law_tracking); a STEP has none, and a held
+reference stands still.
     RELEASE  load and integral terms ramp to zero: the bar rests on the ground, cables just taut
     DESCEND  each vehicle moves out and down to a landing spot beside its end of the bar
     LANDED   the runtime hands over to the autopilots' own landing and disarms
@@ -27,11 +34,16 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
-from flightapp.core.control import rot_z
+from flightapp.core.control import ZERO_RATES, rot_z
 from flightapp.core.params import BarReference, SystemParams
 from flightapp.flight.cycle import ZERO3, MotionCommand
 from flightapp.flight.estimator import StateEstimate
-from flightapp.flight.trajectory import ReferenceTrajectory, minjerk, yaw_from_axis
+from flightapp.flight.trajectory import (
+    ReferenceTrajectory,
+    minjerk,
+    minjerk_move,
+    yaw_from_axis,
+)
 from flightapp.frames import wrap_pi
 
 FloatArray = NDArray[np.floating]
@@ -64,6 +76,13 @@ class ProfileTiming:
     descend_s: float = 6.0
     landing_spread: float = 0.6  # [m] how far out beyond the bar's end each vehicle lands
     bar_ground_clearance: float = 0.0  # [m] bar centre height above its ground pose when "down"
+    # picking up a bar of unknown mass (m_hat < m), after the load ramp:
+    pickup_rate: float = 0.25  # integral load growth, fraction of the config's bar mass per second
+    pickup_max: float = 1.5  # give up (land) when the load passes this x the config's bar mass
+    pickup_clearance: float = 0.02  # [m] bar reference above its ground pose while picking up
+    liftoff_rise: float = 0.01  # [m] the bar this far above its ground pose: it is lifted
+    pickup_settle_s: float = 5.0  # longest wait after lift-off for the bar to hang still
+    pickup_settle_tol: float = 0.01  # [m] and [m/s]: "still" at the pick-up reference
 
 
 def _minjerk_rate(s: float, duration: float) -> float:
@@ -79,8 +98,15 @@ class MotionProfile:
         plan: ReferenceTrajectory,
         plan_end: float,
         timing: ProfileTiming,
+        m_hat: float | None = None,
     ) -> None:
+        """m_hat: the bar mass the feedforward expects (None: the config's, params.m); below
+        params.m, LIFT picks the bar up by putting its weight on the integrators."""
         self.params = params
+        self._pickup = m_hat is not None and m_hat < params.m * (1.0 - 1e-9)
+        self._m_hat = params.m if m_hat is None else m_hat
+        self._pickup_load: float | None = None  # integral load at lift-off [kg]
+        self._liftoff_tau: float | None = None
         self.plan = plan
         self.plan_end = plan_end  # plan-clock time at which the plan is complete
         self.timing = timing
@@ -208,22 +234,15 @@ class MotionProfile:
             )
         if ph is Phase.LIFT:
             f = min(1.0, el / tm.lift_s)
+            if f >= 1.0 and self._pickup:
+                return self._pick_up(t, tau, el - tm.lift_s, est)
             if f >= 1.0 and not self.holding:
-                plan_start = self.plan.at(0.0)
-                self._from_ref, self._to_ref = self._ground_ref, plan_start
-                self._move_s = self._move_duration(self._ground_ref, plan_start)
-                self._enter(t, Phase.ASCEND, "bar weight carried: ascending")
+                self._start_ascend(t, self._ground_ref, "bar weight carried: ascending")
             return MotionCommand(
                 self._ground_ref, load_fraction=f, integrate=False, integral_scale=0.0
             )
         if ph in (Phase.ASCEND, Phase.LOWER):
-            s = minjerk(el / self._move_s)
-            a, b = self._from_ref, self._to_ref
-            pa, pb = np.asarray(a.position), np.asarray(b.position)
-            p = pa + s * (pb - pa)
-            ref = BarReference(
-                (float(p[0]), float(p[1]), float(p[2])), wrap_pi(a.yaw + s * wrap_pi(b.yaw - a.yaw))
-            )
+            ref, move_rates = minjerk_move(self._from_ref, self._to_ref, el, self._move_s)
             self._last_ref = ref
             if el >= self._move_s and not self.holding:
                 if ph is Phase.ASCEND:
@@ -232,14 +251,19 @@ class MotionProfile:
                 else:
                     self._enter(t, Phase.RELEASE, "bar on the ground: releasing the tension")
             # integrators off while lowering: the ground will carry the bar
-            return MotionCommand(ref, integrate=ph is Phase.ASCEND)
+            return MotionCommand(
+                ref,
+                integrate=ph is Phase.ASCEND,
+                reference_rates=ZERO_RATES if self.holding else move_rates,
+            )
         if ph is Phase.PLAN:
             tp = tau - self._plan_t0
             ref = self.plan.at(tp)
             self._last_ref = ref
             if tp >= self.plan_end and not self.holding:
                 self._start_lower(t, "plan complete: lowering the bar")
-            return MotionCommand(ref)
+            plan_rates = ZERO_RATES if self.holding else self.plan.rates_at(tp)
+            return MotionCommand(ref, reference_rates=plan_rates)
         if ph is Phase.RELEASE:
             f = max(0.0, 1.0 - el / tm.release_s)
             if f <= 0.0 and not self.holding:
@@ -268,6 +292,58 @@ class MotionProfile:
             integrate=False,
             integral_scale=0.0,
         )
+
+    def _start_ascend(self, t: float, start: BarReference, why: str) -> None:
+        plan_start = self.plan.at(0.0)
+        self._from_ref, self._to_ref = start, plan_start
+        self._move_s = self._move_duration(start, plan_start)
+        self._enter(t, Phase.ASCEND, why)
+
+    def _pick_up(self, t: float, tau: float, el: float, est: StateEstimate) -> MotionCommand:
+        """LIFT for a bar the feedforward does not carry (m_hat < m).
+
+        While the ground carries the bar the integrators cannot learn its weight (the vehicles
+        hold their heights, eq. 8 integrates nothing), and starting the ascent then leaves the
+        bar behind until they have (tens of cm). So the weight is put on the integrators here
+        (MotionCommand.integral_load, eq. 15): it rises from m_hat at `pickup_rate` until the bar
+        is seen `liftoff_rise` above its ground pose; then the integrators run, at a reference
+        `pickup_clearance` above the ground pose, until the bar hangs still there (or
+        `pickup_settle_s` passes), and ASCEND starts from that pose. If the load reaches
+        `pickup_max` x the config's bar mass with the bar still down (caught, heavier than
+        configured), the flight lands: the vehicles pull no harder.
+        """
+        tm = self.timing
+        g = self._ground_ref
+        ref = BarReference(
+            (g.position[0], g.position[1], g.position[2] + tm.pickup_clearance), g.yaw
+        )
+        bar_z = float(est.bar.position[2])
+        if self._liftoff_tau is None:
+            load = self._m_hat + tm.pickup_rate * self.params.m * el
+            if bar_z - g.position[2] + tm.bar_ground_clearance >= tm.liftoff_rise:
+                self._liftoff_tau, self._pickup_load = tau, load
+            elif load > tm.pickup_max * self.params.m:
+                self._land_requested = True
+                self._enter(
+                    t,
+                    Phase.RELEASE,
+                    f"bar not lifted at {load:.2f} kg on the integrators "
+                    f"({tm.pickup_max:g} x the config's {self.params.m:g} kg): landing",
+                )
+                load = tm.pickup_max * self.params.m
+            return MotionCommand(ref, integrate=False, integral_load=load)
+        still = (
+            abs(bar_z - ref.position[2]) < tm.pickup_settle_tol
+            and abs(float(est.bar.velocity[2])) < tm.pickup_settle_tol
+        )
+        if (still or tau - self._liftoff_tau >= tm.pickup_settle_s) and not self.holding:
+            self._start_ascend(
+                t,
+                ref,
+                f"bar weight carried (lifted off at {self._pickup_load:.2f} kg on the "
+                "integrators): ascending",
+            )
+        return MotionCommand(ref)
 
     def plan_time(self, t: float) -> float | None:
         """Time on the plan's clock (holds excluded), None outside the plan."""

@@ -176,7 +176,9 @@ class FlightRuntime:
         )
         self.controller = FlightController(self.ctrl_cfg, self.limits)
         traj, end = plan_trajectory(mission)
-        self.profile = MotionProfile(self.params, traj, end, timing or ProfileTiming())
+        self.profile = MotionProfile(
+            self.params, traj, end, timing or ProfileTiming(), m_hat=self.ctrl_cfg.m_hat
+        )
         self.state = _State()
         self.stats = FlightStats()
         self._t0 = clock.now()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flightapp.core import model as M
-from flightapp.core.control import xi_star
+from flightapp.core.control import xi_star, xi_star_saturated
 from flightapp.core.gains import PAPER_RECOMMENDED_BASE, design_gains
 from flightapp.core.params import BarReference, ControllerConfig, Saturations, SystemParams
 from flightapp.core.thrust import ThrustModel
@@ -94,3 +94,91 @@ def test_integrators_stop_at_the_limit(paper_params: SystemParams) -> None:
         out = ctrl.step(k * 0.01, est.estimate(k * 0.01), MotionCommand(REF))
     assert min(out.xi) >= -ctrl.xi_limit - 0.011
     assert max(out.xi) < 0
+
+
+def _one_cycle(ctrl: FlightController, z: np.ndarray, cmd: MotionCommand):  # type: ignore[no-untyped-def]
+    from flightapp.flight.estimator import MocapEstimator
+    from tests.flight.closed_loop import poses_from_state
+
+    est = MocapEstimator(100.0)
+    est.update(0.0, *poses_from_state(z))
+    return ctrl.step(0.0, est.estimate(0.0), cmd)
+
+
+def test_zero_reference_rates_give_the_papers_law_exactly(paper_params: SystemParams) -> None:
+    from flightapp.core.control import ReferenceRates, control_law
+
+    cfg, ctrl = _controller(paper_params, 0.7, Saturations(p_x=1, d_x=1, i_z=2.0))
+    z = _moved_equilibrium(paper_params, REF, np.array([0.1, -0.05, 0.03]))
+    a = _one_cycle(ctrl, z, MotionCommand(REF))
+    b = _one_cycle(
+        FlightController(cfg, ctrl.limits), z, MotionCommand(REF, reference_rates=ReferenceRates())
+    )
+    np.testing.assert_array_equal(a.u_world, b.u_world)
+    for sa, sb in zip(a.setpoints, b.setpoints, strict=True):
+        np.testing.assert_array_equal(sa.q_ned_frd, sb.q_ned_frd)
+        assert sa.thrust == sb.thrust
+    # and that is core.control's law of section IV on the estimated state
+    from flightapp.flight.estimator import MocapEstimator
+    from tests.flight.closed_loop import poses_from_state
+
+    est = MocapEstimator(100.0)
+    est.update(0.0, *poses_from_state(z))
+    np.testing.assert_array_equal(
+        a.u_world, control_law(est.estimate(0.0).z((0.0, 0.0)), REF, cfg).u_world
+    )
+
+
+def test_reference_rates_damp_the_velocity_error_and_feed_forward(
+    paper_params: SystemParams,
+) -> None:
+    """A state at rest on a reference that moves up: the law sees the velocity error -v* (its
+    damping pushes up by m_i kd_z^i v*) and adds the forces that accelerate the reference
+    (core.control.tracking_feedforward)."""
+    from flightapp.core.control import ReferenceRates, tracking_feedforward
+
+    cfg, ctrl = _controller(paper_params, paper_params.m)
+    rates = ReferenceRates(velocity=(0.0, 0.0, 0.2), acceleration=(0.0, 0.0, 0.1))
+    z = _moved_equilibrium(paper_params, REF, np.zeros(3))  # the estimate has zero velocities
+    still = _one_cycle(ctrl, z, MotionCommand(REF))
+    moving = _one_cycle(
+        FlightController(cfg, ctrl.limits), z, MotionCommand(REF, reference_rates=rates)
+    )
+    ff = tracking_feedforward(paper_params, REF, rates, cfg.m_hat)
+    damping = np.zeros(6)
+    for i in (0, 1):
+        damping[3 * i + 2] = paper_params.vehicles[i].mass * cfg.gains[i].kd_z * 0.2
+    np.testing.assert_allclose(moving.u_world - still.u_world, ff + damping, atol=1e-9)
+    # vertical: each vehicle's own mass and its share of the bar's
+    share1 = paper_params.d2 / (paper_params.d2 - paper_params.d1)
+    assert ff[2] == pytest.approx((paper_params.m1 + share1 * paper_params.m) * 0.1, rel=1e-12)
+
+
+def test_integral_load_puts_the_bars_weight_on_the_integrators(paper_params: SystemParams) -> None:
+    """m_hat = 0 and the integrators preset for the bar's mass: at z* the law gives u* of eq. 11
+    (the integrators carry exactly the weight the feedforward does not), and integration goes on
+    from there once the preset ends."""
+    cfg, ctrl = _controller(paper_params, 0.0)
+    z = _moved_equilibrium(paper_params, REF, np.zeros(3))
+    out = _one_cycle(ctrl, z, MotionCommand(REF, integral_load=paper_params.m))
+    np.testing.assert_allclose(out.xi, xi_star(paper_params, cfg.gains, 0.0), rtol=1e-12)
+    np.testing.assert_allclose(out.u_world, M.equilibrium_input(paper_params), atol=1e-6)
+    half = _one_cycle(ctrl, z, MotionCommand(REF, integral_load=paper_params.m / 2))
+    np.testing.assert_allclose(
+        half.xi, np.array(xi_star(paper_params, cfg.gains, 0.0)) / 2, rtol=1e-12
+    )
+
+
+def test_integral_load_respects_the_integral_saturation(paper_params: SystemParams) -> None:
+    cfg, _ = _controller(paper_params, 0.0, Saturations(i_z=10.0))
+    ctrl = FlightController(
+        cfg, (VehicleLimits(ThrustModel(80.0)), VehicleLimits(ThrustModel(120.0)))
+    )
+    z = _moved_equilibrium(paper_params, REF, np.zeros(3))
+    out = _one_cycle(ctrl, z, MotionCommand(REF, integral_load=paper_params.m))
+    # sigma(xi, 10) carries the weight: xi is the saturated preimage of eq. 15's value
+    expected = xi_star_saturated(paper_params, cfg.gains, 0.0, 10.0)
+    assert expected is not None
+    np.testing.assert_allclose(out.xi, expected, rtol=1e-12)
+    heavy = _one_cycle(ctrl, z, MotionCommand(REF, integral_load=10 * paper_params.m))
+    assert max(abs(x) for x in heavy.xi) == pytest.approx(ctrl.xi_limit)

@@ -2,6 +2,10 @@
 eq. 11 with the expected bar mass m_hat, equilibrium integral errors of eq. 15 (corrected), and Remark 1
 (any bar position and heading, by moving and rotating the frame).
 
+Not in the paper: `control_law_tracking`, the law for a moving reference (velocity errors damped,
+the reference's acceleration fed forward), which is `control_law` itself for a constant one
+(docs/paper-corrections.md, "Moving references").
+
 Pure functions of (state, reference, gains). World frame z-up, SI units.
 """
 

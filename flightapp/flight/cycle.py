@@ -9,6 +9,10 @@ Pure: time is an argument, no I/O. The runtime calls `FlightController.step` onc
   the taut position above its attachment (offset_i, world frame) and scales the bar's feedforward
   mass (load_fraction in [0, 1]). Offsets are applied by shifting the vehicle's measured state, so the
   law itself is the paper's.
+- A moving reference: MotionCommand.reference_rates (velocity and acceleration of p*, psi*) go to
+  core.control.control_law_tracking (damping on the velocity errors, feedforward); zero rates, the
+  default, are the paper's law exactly. MotionCommand.integral_load presets the integrators to
+  carry a given bar mass (eq. 15): the profile's pick-up of a bar of unknown mass.
 - The cable tensions are estimated with the paper's formula (after eq. 9) from the measured state and
   the commanded forces: only meaningful while both cables are taut and the bar is airborne.
 """

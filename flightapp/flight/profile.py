@@ -13,13 +13,13 @@ Phases (all transitions logged by the runtime):
              integrators on
     PLAN     the plan's references, on the plan's clock
     LOWER    the bar reference moves down to the ground under its current x, y and heading
+    RELEASE  load and integral terms ramp to zero: the bar rests on the ground, cables just taut
+    DESCEND  each vehicle moves out and down to a landing spot beside its end of the bar
+    LANDED   the runtime hands over to the autopilots' own landing and disarms
 
 ASCEND, PLAN and LOWER give the reference's velocity and acceleration with it (MotionCommand.
 reference_rates, fed forward by core.control.control_law_tracking); a STEP has none, and a held
 reference stands still.
-    RELEASE  load and integral terms ramp to zero: the bar rests on the ground, cables just taut
-    DESCEND  each vehicle moves out and down to a landing spot beside its end of the bar
-    LANDED   the runtime hands over to the autopilots' own landing and disarms
 
 HOLD freezes the profile's clock (the reference stays where it is); `request_land` goes to the safe
 way down from wherever the profile is. Pure: time and the estimate are arguments.

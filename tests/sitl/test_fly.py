@@ -12,7 +12,7 @@ import pytest
 
 from flightapp.config import load_mission
 from flightapp.core.control import xi_star
-from tests.sitl.flights import MISSIONS, fly_sitl, plan_trace
+from tests.sitl.flights import MISSIONS, TrackingFigures, fly_sitl, plan_trace, tracking_figures
 
 pytestmark = pytest.mark.sitl
 
@@ -26,10 +26,21 @@ def _assert_safe_completion(summary) -> None:  # type: ignore[no-untyped-def]
     assert "both vehicles disarmed" in kinds
 
 
+def _assert_tracks(f: TrackingFigures, max_err_m: float, settle_s: float) -> None:
+    """Issue 13, section 5: the bar follows the take-off and landing references and hands over to
+    the plan without swinging past its first pose (figures: tools/tracking.py)."""
+    assert f.ascend_max_m < max_err_m, f.row()
+    assert f.lower_max_m < max_err_m, f.row()
+    assert f.overshoot_m < 0.03, f.row()
+    assert f.settle_s is not None, f.row()
+    assert f.settle_s < settle_s, f.row()
+
+
 @pytest.mark.timeout(300)
 def test_paper_experiment_settles_after_each_transition_and_each_push(tmp_path: Path) -> None:
     s = fly_sitl("paper_experiment.yaml", tmp_path, BOTH_PYMAVLINK)
     _assert_safe_completion(s)
+    _assert_tracks(tracking_figures(s.log), 0.03, 3.0)
     tr = plan_trace(s.log)
     # settled before each change of setpoint, and after each push (pushes at plan time 100 s, 110 s)
     for t0, t1, what in (
@@ -61,6 +72,16 @@ def test_unknown_bar_mass_is_carried_by_the_integrators(tmp_path: Path) -> None:
     late = tr.window(45.0, 60.0)
     np.testing.assert_allclose(tr.xi[late].mean(axis=0), expected, rtol=0.1)
     assert tr.pos_err[late].max() < 0.05
+    # the lift phase picked the bar up (its weight on the integrators) before the ascent
+    assert any("lifted off at" in e.text for e in s.events)
+    _assert_tracks(tracking_figures(s.log), 0.10, 5.0)
+
+
+@pytest.mark.timeout(300)
+def test_hover_tracks_the_take_off_and_landing_references(tmp_path: Path) -> None:
+    s = fly_sitl("hover.yaml", tmp_path, BOTH_PYMAVLINK)
+    _assert_safe_completion(s)
+    _assert_tracks(tracking_figures(s.log), 0.03, 3.0)
 
 
 @pytest.mark.realtime

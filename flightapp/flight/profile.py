@@ -83,6 +83,9 @@ class ProfileTiming:
     liftoff_rise: float = 0.01  # [m] the bar this far above its ground pose: it is lifted
     pickup_settle_s: float = 5.0  # longest wait after lift-off for the bar to hang still
     pickup_settle_tol: float = 0.01  # [m] and [m/s]: "still" at the pick-up reference
+    # the load taken at lift-off is the one this long before the bar was seen up: the delay from
+    # pulling to a visible rise (thrust response, estimator; ~0.4 s measured in SITL)
+    pickup_backoff_s: float = 0.4
 
 
 def _minjerk_rate(s: float, duration: float) -> float:
@@ -306,7 +309,9 @@ class MotionProfile:
         hold their heights, eq. 8 integrates nothing), and starting the ascent then leaves the
         bar behind until they have (tens of cm). So the weight is put on the integrators here
         (MotionCommand.integral_load, eq. 15): it rises from m_hat at `pickup_rate` until the bar
-        is seen `liftoff_rise` above its ground pose; then the integrators run, at a reference
+        is seen `liftoff_rise` above its ground pose, and is set back to its value
+        `pickup_backoff_s` earlier (the bar rises only that long after the load passes its
+        weight: the rise would overshoot); then the integrators run, at a reference
         `pickup_clearance` above the ground pose, until the bar hangs still there (or
         `pickup_settle_s` passes), and ASCEND starts from that pose. If the load reaches
         `pickup_max` x the config's bar mass with the bar still down (caught, heavier than
@@ -321,6 +326,7 @@ class MotionProfile:
         if self._liftoff_tau is None:
             load = self._m_hat + tm.pickup_rate * self.params.m * el
             if bar_z - g.position[2] + tm.bar_ground_clearance >= tm.liftoff_rise:
+                load = max(self._m_hat, load - tm.pickup_rate * self.params.m * tm.pickup_backoff_s)
                 self._liftoff_tau, self._pickup_load = tau, load
             elif load > tm.pickup_max * self.params.m:
                 self._land_requested = True

@@ -182,8 +182,11 @@ def test_unknown_bar_mass_is_picked_up_before_the_ascent(paper_params: SystemPar
     # the bar leaves the ground: the load stops growing, then the integrators take over
     high = _lifted_estimate(paper_params, 2 * tm.pickup_clearance)
     load = c.integral_load
+    assert load is not None
     c = p.command(t + 0.01, high)
-    assert c.integral_load == pytest.approx(load, abs=0.01)
+    # set back by what the ramp added in the time the bar takes to show it is lifted
+    backoff = tm.pickup_rate * paper_params.m * tm.pickup_backoff_s
+    assert c.integral_load == pytest.approx(load - backoff, abs=0.01)
     c = p.command(t + 0.02, high)  # 2 cm above the pick-up pose: not there yet
     assert _phase(p) is Phase.LIFT
     assert c.integral_load is None

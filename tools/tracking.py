@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-unknown", action="store_true", help="skip the m_hat=unknown flights")
     ap.add_argument("--set", action="append", default=[], metavar="PATH=VALUE")
     a = ap.parse_args(argv)
-    variants = [("m_hat as configured", [])]
+    variants: list[tuple[str, list[str]]] = [("m_hat as configured", [])]
     if not a.no_unknown:
         variants.append(("m_hat=unknown", ["m_hat=unknown"]))
     for mission in a.missions:

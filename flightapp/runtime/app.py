@@ -132,7 +132,9 @@ class FlightRuntime:
         )
         self.controller = FlightController(self.ctrl_cfg, self.limits)
         traj, end = mission.trajectory()
-        self.profile = MotionProfile(self.params, traj, end, timing or ProfileTiming())
+        self.profile = MotionProfile(
+            self.params, traj, end, timing or ProfileTiming(), m_hat=self.ctrl_cfg.m_hat
+        )
         self.stats = FlightStats()
         self.events: list[FlightEvent] = []
         self._t0 = clock.now()

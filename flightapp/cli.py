@@ -131,13 +131,14 @@ def _run_check(args: argparse.Namespace) -> int:
             f"no equilibrium: the integral saturation saturations.i_z = {sats.i_z:g} m s cannot "
             f"compensate the bar-mass error m - m_hat = {params.m - m_hat:g} kg (eq. 14/15)"
         )
+    numeric = _numeric_thresholds(mission)
     stable = report.stable and not failures
     if args.json:
         import json
 
         from flightapp.report.check import check_json
 
-        obj = check_json(mission, gains, report, args.required_margin, failures)
+        obj = check_json(mission, gains, report, args.required_margin, failures, numeric)
         sys.stdout.write(json.dumps(obj, allow_nan=False) + "\n")
     else:
         from rich.console import Console
@@ -145,9 +146,26 @@ def _run_check(args: argparse.Namespace) -> int:
         from flightapp.report.check import render_check
 
         render_check(
-            Console(file=sys.stdout), mission, gains, report, args.required_margin, failures
+            Console(file=sys.stdout),
+            mission,
+            gains,
+            report,
+            args.required_margin,
+            failures,
+            numeric,
         )
     return EXIT_OK if stable else EXIT_FAILED
+
+
+def _numeric_thresholds(mission: Any) -> Any:
+    """The thresholds by bisection on the 24 eigenvalues (None with explicit per-vehicle gains:
+    there is no base gain to vary)."""
+    from flightapp.core.thresholds import numeric_thresholds
+
+    base = mission.base_gains()
+    if base is None:
+        return None
+    return numeric_thresholds(mission.system_params(), base, mission.m_hat())
 
 
 # -------------------------------------------------------------------------------------------- fly

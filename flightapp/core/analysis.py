@@ -88,12 +88,26 @@ class Thresholds:
     ki_z_max: largest base ki_z (kp_z, kd_z fixed) with A_z and A_theta Hurwitz.
     kr_min:   smallest k_r (base gains fixed, per-vehicle gains re-designed) with A_x, A_delta, A_y
               Hurwitz: max(kp_x/kd_x, kp_y/kd_y). (A_psi may add its own bound; numeric result rules.)
+    kd_x_min: smallest base kd_x with A_x, A_delta Hurwitz: kp_x/k_r (eq. 20 corrected, f_d = k_r).
+    kd_y_min: smallest base kd_y with A_y, A_psi Hurwitz: kp_y/k_r (None unless A_psi is a Gamma5).
+    kd_z_min: smallest base kd_z with A_z, A_theta Hurwitz: ki_z/(min(gamma_z, gamma_theta) kp_z)
+              (eq. 17; None unless kp_z > 0 and d1 = -d2).
+    kd_psi_min: smallest base kd_psi with A_psi Hurwitz: no closed form (A_psi a general C5 once
+              kp_psi != k_r kd_psi), always None here.
+    flightapp.core.thresholds fills the same fields numerically (bisection on the 24 eigenvalues).
     """
 
     kp_x_min: float | None = None
     kp_y_min: float | None = None
     ki_z_max: float | None = None
     kr_min: float | None = None
+    kd_x_min: float | None = None
+    kd_y_min: float | None = None
+    kd_z_min: float | None = None
+    kd_psi_min: float | None = None
+
+    def as_pairs(self) -> list[tuple[str, float | None]]:
+        return [(name, getattr(self, name)) for name in self.__slots__]
 
 
 @dataclass(frozen=True, slots=True)
@@ -257,6 +271,9 @@ def conditions_and_thresholds(
     kp_y_min: float | None = None
     ki_z_max: float | None = None
     kr_min = b.kp_x / b.kd_x
+    kd_x_min = b.kp_x / kr
+    kd_y_min: float | None = None
+    kd_z_min: float | None = None
     if params.symmetric_attachment:
         fp_y, p1_y, p2_y = _v(lc.fp_y), _v(lc.p1_y), _v(lc.p2_y)
         gamma_z, gamma_theta = _v(lc.gamma_z), _v(lc.gamma_theta)
@@ -281,6 +298,7 @@ def conditions_and_thresholds(
                 ),
             ]
             kp_y_min = max(-fp_y * p1_y, psi_kp)
+            kd_y_min = b.kp_y / kr
         else:
             a = psi_coefficients(lc, b)
             h = _hurwitz_minors(a)
@@ -307,7 +325,9 @@ def conditions_and_thresholds(
             ),
         ]
         ki_z_max = gmin * b.kp_z * b.kd_z
-    return conds, Thresholds(kp_x_min, kp_y_min, ki_z_max, kr_min)
+        if b.kp_z > 0:
+            kd_z_min = b.ki_z / (gmin * b.kp_z)
+    return conds, Thresholds(kp_x_min, kp_y_min, ki_z_max, kr_min, kd_x_min, kd_y_min, kd_z_min)
 
 
 def _hurwitz_minors(a: list[float]) -> list[float]:

@@ -12,7 +12,7 @@ from rich.text import Text
 
 from flightapp.config.loader import Mission
 from flightapp.config.schema import GAIN_NAMES
-from flightapp.core.analysis import StabilityReport
+from flightapp.core.analysis import StabilityReport, Thresholds
 from flightapp.core.params import VehicleGains
 
 JSON_VERSION = 1
@@ -54,10 +54,12 @@ def check_json(
     report: StabilityReport,
     required_margin: float = 0.0,
     failures: list[str] | None = None,
+    numeric: Thresholds | None = None,
 ) -> dict[str, Any]:
     """The JSON object of docs/check-json.md (version 1). Vehicle 1 = first vehicle listed.
 
     failures: reasons beyond the eigenvalues that make the check fail (e.g. no saturated equilibrium).
+    numeric: the thresholds by bisection on the 24 eigenvalues (`thresholds_numeric`).
     """
     failures = failures or []
     params = mission.system_params()
@@ -96,7 +98,15 @@ def check_json(
             "kp_y_min": _num(th.kp_y_min),
             "ki_z_max": _num(th.ki_z_max),
             "kr_min": _num(th.kr_min),
+            "kd_x_min": _num(th.kd_x_min),
+            "kd_y_min": _num(th.kd_y_min),
+            "kd_z_min": _num(th.kd_z_min),
         },
+        **(
+            {}
+            if numeric is None
+            else {"thresholds_numeric": {k: _num(v) for k, v in numeric.as_pairs()}}
+        ),
         "conditions": [
             {
                 "name": c.name,
@@ -152,6 +162,26 @@ def format_eigenvalues(eigs: list[complex], digits: int = 3) -> str:
     return ", ".join(out)
 
 
+def threshold_table(report: StabilityReport, numeric: Thresholds) -> Table:
+    """Closed form (section VI) beside the bisection on the 24 eigenvalues, with their difference."""
+    tt = Table(
+        title="Thresholds: closed form vs numeric (bisection on the 24 eigenvalues)",
+        title_justify="left",
+        show_edge=False,
+    )
+    for col in ("threshold", "closed form", "numeric", "difference"):
+        tt.add_column(col, justify="left" if col == "threshold" else "right")
+    for name, value in numeric.as_pairs():
+        closed = getattr(report.thresholds, name, None)
+        if closed is None or value is None:
+            diff = "-"
+        else:
+            rel = abs(value - closed) / max(abs(closed), 1e-12)
+            diff = f"{100 * rel:.2g} %" if rel <= 1e-3 else f"[yellow]{100 * rel:.3g} %[/]"
+        tt.add_row(name, _g(closed, 6), _g(value, 6), diff)
+    return tt
+
+
 def _worst(eigs: list[complex]) -> float:
     return max(e.real for e in eigs) if eigs else math.nan
 
@@ -163,6 +193,7 @@ def render_check(
     report: StabilityReport,
     required_margin: float = 0.0,
     failures: list[str] | None = None,
+    numeric: Thresholds | None = None,
 ) -> None:
     """The human report: system, gains, conditions, eigenvalues by motion, asymmetry, verdict."""
     failures = failures or []
@@ -237,6 +268,13 @@ def render_check(
         f"thresholds: kp_x_min = {_g(th.kp_x_min)}, kp_y_min = {_g(th.kp_y_min)}, "
         f"ki_z_max = {_g(th.ki_z_max)}, kr_min = {_g(th.kr_min)}"
     )
+    if numeric is not None:
+        console.print(threshold_table(report, numeric))
+        console.print(
+            "  (a closed form covers only its Gamma/C3 blocks; where it differs, a block it leaves "
+            "out, e.g. A_psi as a general C5, sets the boundary: the numeric value is the one of "
+            "the full linearization)"
+        )
 
     me = report.eigenvalues_by_motion
     et = Table(

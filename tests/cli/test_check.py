@@ -16,6 +16,7 @@ from flightapp.cli import main
 from flightapp.core.analysis import analyze
 from flightapp.core.gains import design_gains
 from flightapp.core.params import BaseGains
+from flightapp.core.thresholds import numeric_thresholds
 from tests.config.helpers import PAPER_CONFIG, PAPER_MISSION, ROOT, inline_mission_doc, write
 from tests.conftest import paper_system
 
@@ -62,7 +63,11 @@ def test_subprocess_json_shape(nominal: subprocess.CompletedProcess[str]) -> Non
     assert all(v is None or _is_pair_list(v) for v in obj["blocks"].values())
     assert list(obj["gains"]) == ["astec", "tarot"]  # vehicle 1 first
     assert all(set(g) == GAIN_KEYS for g in obj["gains"].values())
-    assert set(obj["thresholds"]) == {"kp_x_min", "kp_y_min", "ki_z_max", "kr_min"}
+    # version 1 keys stay; keys are only added (docs/check-json.md)
+    assert {"kp_x_min", "kp_y_min", "ki_z_max", "kr_min"} <= set(obj["thresholds"])
+    assert {"kd_x_min", "kd_y_min", "kd_z_min"} <= set(obj["thresholds"])
+    assert set(obj["thresholds_numeric"]) == {"kp_x_min", "kp_y_min", "ki_z_max", "kr_min", "kd_x_min",
+                                              "kd_y_min", "kd_z_min", "kd_psi_min"}
     assert obj["asymmetry"] in ("good", "bad", "symmetric")
     assert len(obj["xi_star"]) == 2
     assert all(isinstance(v, float) for v in obj["xi_star"])
@@ -99,9 +104,15 @@ def test_json_agrees_with_the_core(nominal: subprocess.CompletedProcess[str]) ->
         else:
             assert sorted((complex(a, b) for a, b in obj["blocks"][name]), key=key) == pytest.approx(
                 sorted(ref, key=key), abs=1e-8)
-    for name in ("kp_x_min", "kp_y_min", "ki_z_max", "kr_min"):
+    for name in ("kp_x_min", "kp_y_min", "ki_z_max", "kr_min", "kd_x_min", "kd_y_min", "kd_z_min"):
         ref = getattr(report.thresholds, name)
         assert obj["thresholds"][name] == (None if ref is None else pytest.approx(ref, rel=1e-12))
+    numeric = numeric_thresholds(params, base, params.m)
+    for name, ref in numeric.as_pairs():
+        assert obj["thresholds_numeric"][name] == (None if ref is None else pytest.approx(ref, rel=1e-9))
+    # kp_y_min has no closed form here (kp_psi != k_r kd_psi) but always a numeric value
+    assert obj["thresholds"]["kp_y_min"] is None
+    assert obj["thresholds_numeric"]["kp_y_min"] > 0
     assert obj["asymmetry"] == report.asymmetry
     assert obj["xi_star"] == pytest.approx(list(report.xi_star), abs=1e-12)
     assert [c["name"] for c in obj["conditions"]] == [c.name for c in report.conditions]
@@ -119,6 +130,8 @@ def test_text_report(capsys: pytest.CaptureFixture[str]) -> None:
     assert "NOT STABLE" not in text
     for cond in mission_json["conditions"]:
         assert cond["name"] in text
+    for name in mission_json["thresholds_numeric"]:
+        assert name in text  # the closed form vs numeric table
     assert f"asymmetry: {mission_json['asymmetry']}" in text
 
 

@@ -90,6 +90,29 @@ def _add_check(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         metavar="RATE",
         help="require every eigenvalue to have Re < -RATE [1/s] (default 0)",
     )
+    p.add_argument(
+        "--robust",
+        nargs="+",
+        default=None,
+        metavar="NAME=SPEC",
+        help="certify over a box of parameter errors, e.g. mass=10%% cable=0.05 m_hat=0..m "
+        "(NAME: mass, mass.ID, cable, cable.ID, bar_mass, bar_J, m_hat; SPEC: P%%, +/-A, LO..HI)",
+    )
+    p.add_argument(
+        "--robust-samples",
+        type=int,
+        default=10_000,
+        metavar="N",
+        help="random samples of the box (default 10000; plus its vertices and a local search)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the random samples (default 0)")
+    p.add_argument(
+        "--plot",
+        default=None,
+        metavar="DIR",
+        help="write the stability figures (PNG) into DIR: eigenvalues, stability regions, "
+        "asymmetry map, root locus",
+    )
     p.set_defaults(run=_run_check)
 
 
@@ -103,6 +126,8 @@ def _run_check(args: argparse.Namespace) -> int:
             f"flightapp: --required-margin must be a finite rate >= 0, got {args.required_margin}",
             file=sys.stderr,
         )
+        return EXIT_INVALID
+    if args.plot is not None and not _plot_directory(args.plot):
         return EXIT_INVALID
     try:
         mission = load_mission(args.mission, args.overrides)
@@ -132,29 +157,75 @@ def _run_check(args: argparse.Namespace) -> int:
             f"compensate the bar-mass error m - m_hat = {params.m - m_hat:g} kg (eq. 14/15)"
         )
     numeric = _numeric_thresholds(mission)
+    robust = None
+    if args.robust is not None:
+        robust = _robust(args, mission, gains)
+        if robust is None:
+            return EXIT_INVALID
+        if not robust.certified:
+            failures.append(
+                f"robustness: worst margin {robust.worst_margin:.3f} 1/s over the --robust box "
+                f"(driven by {robust.driving_parameter}) is not < -{args.required_margin:g}"
+            )
     stable = report.stable and not failures
     if args.json:
         import json
 
-        from flightapp.report.check import check_json
+        from flightapp.report.check import check_json, robust_json
 
         obj = check_json(mission, gains, report, args.required_margin, failures, numeric)
+        if robust is not None:
+            obj["robust"] = robust_json(robust)
         sys.stdout.write(json.dumps(obj, allow_nan=False) + "\n")
     else:
         from rich.console import Console
 
         from flightapp.report.check import render_check
 
-        render_check(
-            Console(file=sys.stdout),
-            mission,
-            gains,
-            report,
-            args.required_margin,
-            failures,
-            numeric,
-        )
+        console = Console(file=sys.stdout)
+        render_check(console, mission, gains, report, args.required_margin, failures, numeric)
+        if robust is not None:
+            from flightapp.report.check import render_robust
+
+            render_robust(console, robust)
+    if args.plot is not None:
+        from pathlib import Path
+
+        from flightapp.report.stability_plots import write_check_figures
+
+        for path in write_check_figures(Path(args.plot), mission, gains, report):
+            print(f"wrote {path}", file=sys.stderr)
     return EXIT_OK if stable else EXIT_FAILED
+
+
+def _robust(args: argparse.Namespace, mission: Any, gains: Any) -> Any:
+    """The robustness certificate of --robust, or None after saying why the box is invalid."""
+    from flightapp.core.robust import RobustSyntaxError, certify, parse_box
+
+    if args.robust_samples < 0:
+        print(
+            f"flightapp: --robust-samples must be >= 0, got {args.robust_samples}", file=sys.stderr
+        )
+        return None
+    params, m_hat = mission.system_params(), mission.m_hat()
+    try:
+        box = parse_box(args.robust, params, m_hat, mission.vehicle_ids)
+    except RobustSyntaxError as e:
+        print(f"flightapp: {e}", file=sys.stderr)
+        return None
+    return certify(params, gains, m_hat, box, args.robust_samples, args.seed, args.required_margin)
+
+
+def _plot_directory(directory: str) -> bool:
+    """Make the --plot directory before anything is printed; False after saying why it cannot be."""
+    from pathlib import Path
+
+    try:
+        Path(directory).mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        print(f"flightapp: --plot {directory}: cannot create the directory: {e}", file=sys.stderr)
+        return False
+    return True
 
 
 def _numeric_thresholds(mission: Any) -> Any:

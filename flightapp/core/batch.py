@@ -60,6 +60,19 @@ class ParamBatch:
                 params.d2, params.g, m_hat)  # fmt: skip
         return cls(*(np.full(n, float(v)) for v in vals))
 
+    @classmethod
+    def of(cls, systems: Sequence[SystemParams], m_hats: Sequence[float]) -> ParamBatch:
+        """One batch of the given systems, each with its m_hat."""
+        cols = [
+            [p.m, p.J, p.m1, p.m2, p.l1, p.l2, p.d1, p.d2, p.g, mh]
+            for p, mh in zip(systems, m_hats, strict=True)
+        ]
+        return cls(*(np.array(c, dtype=float) for c in zip(*cols, strict=True)))
+
+    def take(self, sel: slice | NDArray[np.intp]) -> ParamBatch:
+        """The systems sel (a slice or an index array)."""
+        return ParamBatch(*(getattr(self, f)[sel] for f in PARAM_NAMES))
+
     def system(self, k: int) -> tuple[SystemParams, float]:
         """System k as the scalar types (for the single-system analysis and the reports)."""
         from flightapp.core.params import VehicleParams
@@ -209,8 +222,22 @@ class BatchSpectra:
         return np.asarray(np.min(zeta, axis=1), dtype=np.float64)
 
 
+CHUNK = 512  # systems per numpy pass: (32, CHUNK, 32) complex temporaries stay ~8 MB each
+
+
 def spectra(p: ParamBatch, G: FloatArray) -> BatchSpectra:
     """Eigenvalues of the linearization restricted to the tangent space, split by motion."""
+    if p.size > CHUNK:
+        parts = [
+            _spectra(p.take(slice(k, k + CHUNK)), G[k : k + CHUNK]) for k in range(0, p.size, CHUNK)
+        ]
+        return BatchSpectra(
+            *(np.concatenate([getattr(x, f) for x in parts]) for f in BatchSpectra.__slots__)
+        )
+    return _spectra(p, G)
+
+
+def _spectra(p: ParamBatch, G: FloatArray) -> BatchSpectra:
     A = jacobians(p, G)
     lx, ly, lz = list(LONGITUDINAL_IDX), list(LATERAL_IDX), list(VERTICAL_IDX)
     Fz = constraint_jacobians(p)[:, 2:, lz]  # rows 0-1 (n, w) have no vertical entries

@@ -14,6 +14,7 @@ from flightapp.config.loader import Mission
 from flightapp.config.schema import GAIN_NAMES
 from flightapp.core.analysis import StabilityReport, Thresholds
 from flightapp.core.params import VehicleGains
+from flightapp.core.robust import RobustResult
 
 JSON_VERSION = 1
 
@@ -140,6 +141,23 @@ def check_json(
     }
 
 
+def robust_json(r: RobustResult) -> dict[str, Any]:
+    """The `robust` object of docs/check-json.md (present with --robust)."""
+    return {
+        "certified": bool(r.certified),
+        "nominal_margin": _num(r.nominal_margin),
+        "worst_margin": _num(r.worst_margin),
+        "worst_point": {k: float(v) for k, v in r.worst_point},
+        "driving_parameter": r.driving_parameter,
+        "driving_improvement": _num(r.driving_gain),
+        "per_parameter": {k: _num(v) for k, v in r.per_parameter},
+        "vertices": r.vertices,
+        "samples": r.samples,
+        "search_evaluations": r.search_evaluations,
+        "unstable_fraction": float(r.unstable_fraction),
+    }
+
+
 # ------------------------------------------------------------------------------------------ text
 
 
@@ -180,6 +198,33 @@ def threshold_table(report: StabilityReport, numeric: Thresholds) -> Table:
             diff = f"{100 * rel:.2g} %" if rel <= 1e-3 else f"[yellow]{100 * rel:.3g} %[/]"
         tt.add_row(name, _g(closed, 6), _g(value, 6), diff)
     return tt
+
+
+def render_robust(console: Console, r: RobustResult) -> None:
+    """The robustness certificate: per-parameter worst margins, the worst case, the verdict."""
+    t = Table(
+        title=f"Robustness over the box ({r.vertices} vertices, {r.samples} random samples, "
+        f"{r.search_evaluations} local-search points)",
+        title_justify="left",
+        show_edge=False,
+    )
+    for col in ("parameter", "worst case", "worst margin alone [1/s]"):
+        t.add_column(col, justify="left" if col == "parameter" else "right")
+    alone = dict(r.per_parameter)
+    for label, value in r.worst_point:
+        t.add_row(label, _g(value, 5), _g(alone[label], 4))
+    console.print(t)
+    console.print(
+        f"nominal margin {r.nominal_margin:.3f} 1/s; worst margin found {r.worst_margin:.3f} 1/s, "
+        f"driven by {r.driving_parameter} (back to nominal: {r.driving_gain:+.3f} 1/s); "
+        f"{100 * r.unstable_fraction:.2f} % of the samples unstable"
+    )
+    need = f"< -{_g(r.required_margin)}" if r.required_margin > 0 else "< 0"
+    if r.certified:
+        verdict = Text.assemble(("ROBUST", "bold green"), f": worst margin {need} over the box")
+    else:
+        verdict = Text.assemble(("NOT ROBUST", "bold red"), f": worst margin not {need}")
+    console.print(Panel(verdict, border_style="green" if r.certified else "red", expand=False))
 
 
 def _worst(eigs: list[complex]) -> float:

@@ -19,9 +19,7 @@ def test_batched_jacobians_equal_the_complex_step_of_the_model(seed: int) -> Non
     systems = [random_system(rng, symmetric_d=bool(k % 2)) for k in range(4)]
     m_hats = [p.m * rng.uniform(0.0, 1.3) for p in systems]
     gains = [design_gains(p, PAPER_RECOMMENDED_BASE) for p in systems]
-    batch = BT.ParamBatch(*(np.array(v) for v in zip(*(
-        (p.m, p.J, p.m1, p.m2, p.l1, p.l2, p.d1, p.d2, p.g, mh) for p, mh in zip(systems, m_hats, strict=True)
-    ), strict=True)))
+    batch = BT.ParamBatch.of(systems, m_hats)
     G = np.stack([BT.gain_array(g) for g in gains])
     A = BT.jacobians(batch, G)
     F = BT.constraint_jacobians(batch)

@@ -822,6 +822,123 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# ----------------------------------------------------------------------------------------- design
+
+
+def _add_design(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "design",
+        help="choose the base gains for the mission's vehicles, bar and cables (docs/design.md)",
+        description="Maximize the stability margin of the mission's equilibrium over the base gains "
+        "(scipy differential evolution + Powell, seeded), with a damping floor, positive per-vehicle "
+        "gains (eqs. 30, 33, 35), the plan moves' peak thrust and eq. 14 saturations, and the gain "
+        "bounds of gains.bounds. Prints before and after. Exit 0 designed, 1 no feasible stable "
+        "design found, 2 invalid input.",
+    )
+    add_mission_arguments(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--write",
+        action="store_true",
+        help="put the designed base gains into the config file's gains.base (comments kept)",
+    )
+    for flag, kind, default, meta, text in (
+        ("--min-damping", float, 0.2, "ZETA", "damping-ratio floor of every mode (default 0.2)"),
+        (
+            "--max-thrust-fraction",
+            float,
+            1.0,
+            "F",
+            "peak force on the plan moves <= F x max thrust",
+        ),
+        ("--seed", int, 0, "N", "seed of the global search (default 0)"),
+        ("--maxiter", int, 40, "N", "generations of the global search (default 40)"),
+        ("--popsize", int, 12, "N", "population per free gain (default 12)"),
+        ("--local-maxfev", int, 1500, "N", "evaluations of the local refinement (default 1500)"),
+    ):
+        p.add_argument(flag, type=kind, default=default, metavar=meta, help=text)
+    p.set_defaults(run=_run_design)
+
+
+def _run_design(args: argparse.Namespace) -> int:
+    import math
+    import time
+
+    if not (0.0 <= args.min_damping < 1.0):
+        print(
+            f"flightapp: --min-damping must be in [0, 1), got {args.min_damping}", file=sys.stderr
+        )
+        return EXIT_INVALID
+    if not (math.isfinite(args.max_thrust_fraction) and args.max_thrust_fraction > 0):
+        print("flightapp: --max-thrust-fraction must be > 0", file=sys.stderr)
+        return EXIT_INVALID
+    if args.maxiter < 1 or args.popsize < 5 or args.local_maxfev < 1:
+        print(
+            "flightapp: --maxiter and --local-maxfev must be >= 1, --popsize >= 5", file=sys.stderr
+        )
+        return EXIT_INVALID
+    mission = _load_mission(args)
+    if mission is None:
+        return EXIT_INVALID
+    if args.write and mission.base_gains() is None:
+        print(
+            f"flightapp: {mission.config_path or mission.path}: --write puts gains.base; this config "
+            "has gains.per_vehicle",
+            file=sys.stderr,
+        )
+        return EXIT_INVALID
+    from dataclasses import replace
+
+    from flightapp.core.design import design, evaluate
+    from flightapp.report.design import (
+        design_json,
+        design_problem,
+        ok,
+        render_design,
+        rounded,
+        write_base_gains,
+    )
+
+    problem = replace(
+        design_problem(
+            mission,
+            args.min_damping,
+            args.max_thrust_fraction,
+            args.seed,
+            args.maxiter,
+            args.popsize,
+        ),
+        local_maxfev=args.local_maxfev,
+    )
+    t0 = time.perf_counter()
+    result = design(problem)
+    # what is reported (and written) is what will be flown: the gains as written to the file
+    result = replace(result, after=evaluate(problem, [rounded(result.after.base)])[0])
+    seconds = time.perf_counter() - t0
+    written = None
+    if args.write and ok(result):
+        written = mission.config_path or mission.path
+        try:
+            write_base_gains(written, result.after.base)
+        except ValueError as e:
+            print(f"flightapp: {e}", file=sys.stderr)
+            return EXIT_INVALID
+    if args.json:
+        import json
+
+        obj = design_json(mission, problem, result, seconds, written)
+        sys.stdout.write(json.dumps(obj, allow_nan=False) + "\n")
+    else:
+        from rich.console import Console
+
+        render_design(Console(file=sys.stdout), mission, problem, result, seconds)
+        if written is not None:
+            print(f"written to {written}")
+        elif args.write:
+            print("not written: no feasible stable design")
+    return EXIT_OK if ok(result) else EXIT_FAILED
+
+
 # ------------------------------------------------------------------------------------------- main
 
 _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]], None], ...] = (
@@ -835,6 +952,7 @@ _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]],
     _add_report,
     _add_mocap,
     _add_calibrate,
+    _add_design,
 )
 
 

@@ -308,6 +308,25 @@ class GainSet(Strict):
 class GainsConfig(Strict):
     base: GainSet | None = Field(None, description="base gains: per-vehicle gains by design_gains")
     per_vehicle: dict[str, GainSet] | None = Field(None, description="vehicle id -> explicit gains")
+    bounds: dict[str, tuple[Real, Real]] | None = Field(
+        None, description="flightapp design: base gain name -> [lo, hi] (SI; lo = hi fixes it)"
+    )
+
+    @field_validator("bounds")
+    @classmethod
+    def _bounds(
+        cls, b: dict[str, tuple[float, float]] | None
+    ) -> dict[str, tuple[float, float]] | None:
+        issues: list[tuple[Loc, str]] = []
+        for name, (lo, hi) in (b or {}).items():
+            if name not in GAIN_NAMES:
+                issues.append(((name,), f"not a gain (one of: {', '.join(GAIN_NAMES)})"))
+            elif lo > hi:
+                issues.append(((name,), f"[{_fmt(lo)}, {_fmt(hi)}]: lo must not exceed hi"))
+            elif name == "k_r" and lo <= 0:
+                issues.append(((name,), f"k_r bounds must be > 0, got {_fmt(lo)}"))
+        _raise(issues)
+        return b
 
     @model_validator(mode="after")
     def _one_kind(self) -> GainsConfig:

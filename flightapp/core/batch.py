@@ -238,7 +238,11 @@ def spectra(p: ParamBatch, G: FloatArray) -> BatchSpectra:
 
 
 def _spectra(p: ParamBatch, G: FloatArray) -> BatchSpectra:
-    A = jacobians(p, G)
+    return spectra_of(jacobians(p, G), p)
+
+
+def spectra_of(A: FloatArray, p: ParamBatch) -> BatchSpectra:
+    """The by-motion spectra of given Jacobians A (B, 32, 32) of the systems p."""
     lx, ly, lz = list(LONGITUDINAL_IDX), list(LATERAL_IDX), list(VERTICAL_IDX)
     Fz = constraint_jacobians(p)[:, 2:, lz]  # rows 0-1 (n, w) have no vertical entries
     _, _, vt = np.linalg.svd(Fz)  # (B, 12, 12); Fz has full row rank 6

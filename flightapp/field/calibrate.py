@@ -12,7 +12,6 @@ so a least-squares fit gives F_max and the curve a. At least two distinct load l
 from __future__ import annotations
 
 import math
-import re
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -146,45 +145,23 @@ def calibrate(
     return out[0], out[1]
 
 
-_THRUST_LINE = re.compile(r"^(?P<indent>\s*)thrust:\s*\{[^}]*\}(?P<rest>.*)$")
-
-
 def write_back(config: Path, results: tuple[ThrustCalibration, ...]) -> list[str]:
     """Replace each vehicle's one-line `thrust: {...}` mapping in the config file, keeping the rest of
-    the file (comments included) as it is. Refuses, naming the vehicle, when the line is not found."""
+    the file (comments included) as it is (flightapp.config.textedit). Refuses, naming the vehicle,
+    when the line is not found."""
+    from flightapp.config.textedit import list_entry, set_value
+
     lines = config.read_text().splitlines(keepends=True)
     changed = []
     for cal in results:
-        start = next(
-            (
-                k
-                for k, ln in enumerate(lines)
-                if re.match(rf"^\s*-\s*id:\s*['\"]?{re.escape(cal.vehicle_id)}['\"]?\s*(#.*)?$", ln)
-            ),
-            None,
-        )
-        if start is None:
+        span = list_entry(lines, cal.vehicle_id)
+        if span is None:
             raise ValueError(f"{config}: no vehicle entry `- id: {cal.vehicle_id}`")
-        for k in range(start + 1, len(lines)):
-            if re.match(r"^\s*-\s*id:", lines[k]):
-                break
-            m = _THRUST_LINE.match(lines[k].rstrip("\n"))
-            if m:
-                lines[k] = (
-                    f"{m['indent']}thrust: {{max_thrust_n: {cal.max_thrust_n:.2f}, curve: {cal.curve:.3f}}}"
-                    f"{m['rest']}  # calibrated by flightapp calibrate\n"
-                    if "calibrated by" not in m["rest"]
-                    else f"{m['indent']}thrust: {{max_thrust_n: {cal.max_thrust_n:.2f}, curve: {cal.curve:.3f}}}{m['rest']}\n"
-                )
-                changed.append(cal.vehicle_id)
-                break
-        else:
+        text = f"{{max_thrust_n: {cal.max_thrust_n:.2f}, curve: {cal.curve:.3f}}}"
+        if not set_value(lines, span, "thrust", text, "calibrated by flightapp calibrate"):
             raise ValueError(
                 f"{config}: vehicle {cal.vehicle_id}: no one-line `thrust: {{...}}` mapping to rewrite"
             )
-        if cal.vehicle_id not in changed:
-            raise ValueError(
-                f"{config}: vehicle {cal.vehicle_id}: no one-line `thrust: {{...}}` mapping to rewrite"
-            )
+        changed.append(cal.vehicle_id)
     config.write_text("".join(lines))
     return changed

@@ -843,7 +843,7 @@ def _add_design(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         help="put the designed base gains into the config file's gains.base (comments kept)",
     )
     for flag, kind, default, meta, text in (
-        ("--min-damping", float, 0.2, "ZETA", "damping-ratio floor of every mode (default 0.2)"),
+        ("--min-damping", float, 0.15, "ZETA", "damping-ratio floor of every mode (default 0.15)"),
         (
             "--max-thrust-fraction",
             float,
@@ -851,6 +851,8 @@ def _add_design(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
             "F",
             "peak force on the plan moves <= F x max thrust",
         ),
+        ("--max-overshoot", float, 0.001, "M", "plan moves' overshoot past the target [m]"),
+        ("--max-overshoot-deg", float, 0.05, "DEG", "turns' overshoot past the heading [deg]"),
         ("--seed", int, 0, "N", "seed of the global search (default 0)"),
         ("--maxiter", int, 40, "N", "generations of the global search (default 40)"),
         ("--popsize", int, 12, "N", "population per free gain (default 12)"),
@@ -869,9 +871,11 @@ def _run_design(args: argparse.Namespace) -> int:
             f"flightapp: --min-damping must be in [0, 1), got {args.min_damping}", file=sys.stderr
         )
         return EXIT_INVALID
-    if not (math.isfinite(args.max_thrust_fraction) and args.max_thrust_fraction > 0):
-        print("flightapp: --max-thrust-fraction must be > 0", file=sys.stderr)
-        return EXIT_INVALID
+    for flag in ("max_thrust_fraction", "max_overshoot", "max_overshoot_deg"):
+        v = getattr(args, flag)
+        if not (math.isfinite(v) and v > 0):
+            print(f"flightapp: --{flag.replace('_', '-')} must be > 0, got {v}", file=sys.stderr)
+            return EXIT_INVALID
     if args.maxiter < 1 or args.popsize < 5 or args.local_maxfev < 1:
         print(
             "flightapp: --maxiter and --local-maxfev must be >= 1, --popsize >= 5", file=sys.stderr
@@ -907,6 +911,8 @@ def _run_design(args: argparse.Namespace) -> int:
             args.seed,
             args.maxiter,
             args.popsize,
+            args.max_overshoot,
+            args.max_overshoot_deg,
         ),
         local_maxfev=args.local_maxfev,
     )

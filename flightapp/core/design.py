@@ -12,7 +12,11 @@ linearization (eq. 16, xi* of eq. 15) [1/s], plus PENALTY times the sum of the c
   - eq. 14 not reached: on the mission's own plan moves, the peak of each saturated channel's
     argument (position error, velocity, yaw rate, integral) stays below its level s;
   - thrust: the peak force |u_i| of each vehicle on the plan moves stays below
-    max_thrust_fraction x its maximum thrust (the headroom preflight keeps above hover).
+    max_thrust_fraction x its maximum thrust (the headroom preflight keeps above hover);
+  - overshoot: after each plan move's transition the bar passes its target by at most
+    max_overshoot_m along the move and max_overshoot_deg in a turn's sense (the linear model
+    predicts the SITL overshoot: 1.75 cm linear vs 1.8 cm flown for a design without this limit,
+    docs/design.md).
 The plan moves are evaluated on the linear closed loop: in the tangent coordinates x of the
 manifold, x' = A_r (x - c r(t)) with c = T^T dz*/dr (the equilibrium moves with the reference r),
 integrated exactly for a piecewise-constant r (x_{k+1} = Phi x_k - (Phi - I) c r_k, Phi = e^{A_r dt})
@@ -28,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +51,7 @@ from flightapp.core.params import BaseGains, Saturations, SystemParams
 
 FloatArray = NDArray[np.float64]
 PENALTY = 1000.0  # [1/s] per unit of violation: any violation outweighs any margin at stake
+TIGHTEN = 0.03  # the search's limits are this fraction inside the real ones (see design)
 POSITIVE_GAINS = ("k_r", "kp_x", "kd_x", "kp_y", "kd_y", "kp_z", "kd_z", "ki_z")
 DT = 0.1  # [s] step of the plan-move responses (exact discretization; peaks sampled at 10 Hz)
 SETTLE = 4.0  # [s] simulated after each transition ends
@@ -81,9 +86,11 @@ class DesignProblem:
     m_hat: float
     start: BaseGains  # the config's gains: the fixed ones and the "before" of the report
     bounds: tuple[tuple[float, float], ...]  # per gain in GAIN_ORDER
-    min_damping: float = 0.2
+    min_damping: float = 0.15
     max_thrust_n: tuple[float, float] | None = None
     max_thrust_fraction: float = 1.0
+    max_overshoot_m: float = 0.001  # past the target after a plan move's transition [m]
+    max_overshoot_deg: float = 0.05  # past the target heading after a turn [deg]
     saturations: Saturations = field(default_factory=Saturations)
     moves: tuple[PlanMove, ...] = ()
     seed: int = 0
@@ -114,6 +121,8 @@ class Evaluation:
     negative_gains: tuple[str, ...]  # per-vehicle gains <= 0 that must be positive ("kp_x^2")
     peak_thrust_fraction: tuple[float, float]  # peak |u_i| / max thrust on the plan moves
     peak_saturation_ratio: float  # max over saturated channels of peak |argument| / level (0: none)
+    overshoot_m: float  # largest overshoot past a plan move's target after its transition [m]
+    overshoot_deg: float  # the same for the heading after a turn [deg]
     violation: float
     objective: float
 
@@ -193,10 +202,18 @@ def expm_batch(X: FloatArray, order: int = 14) -> FloatArray:
     return np.asarray(E, dtype=np.float64)
 
 
-def _peaks(
-    problem: DesignProblem, A: FloatArray, G: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Per candidate: peak |u_i| (B, 2) [N] and peak saturation ratio (B,) over the plan moves.
+@dataclass(frozen=True, slots=True)
+class MovePeaks:
+    """Per candidate, over the plan moves of the linear closed loop."""
+
+    thrust: FloatArray  # (B, 2) peak |u_i| [N]
+    saturation: FloatArray  # (B,) peak |argument| / level over the saturated channels
+    overshoot_m: FloatArray  # (B,) past the target along the move, after the transition [m]
+    overshoot_rad: FloatArray  # (B,) past the target heading in the turn's sense [rad]
+
+
+def _peaks(problem: DesignProblem, A: FloatArray, G: FloatArray) -> MovePeaks:
+    """Peak thrust, saturation ratio and overshoot of each candidate over the plan moves.
 
     The state starts at the old equilibrium (= the new one displaced by -delta) and follows the
     linear closed loop while the reference moves to the new pose."""
@@ -226,6 +243,8 @@ def _peaks(
                 chan.append((level, idx, col))
     peak_u = np.zeros((B, 2))
     peak_sat = np.zeros(B)
+    over_m = np.zeros(B)
+    over_r = np.zeros(B)
     Phi_t = np.ascontiguousarray(np.transpose(Phi, (0, 2, 1)))
     KT_t = np.ascontiguousarray(np.transpose(KT, (0, 2, 1)))
     for mv in problem.moves:
@@ -234,7 +253,16 @@ def _peaks(
         x = np.broadcast_to(-(c @ np.array([*mv.dp, mv.dyaw])), (B, c.shape[0])).copy()
         Gr = np.einsum("bij,kj->kbi", Gam, r)  # (n, B, 24): the reference's push at each step
         KEr = np.einsum("bij,kj->kbi", KE, r)
+        dp = np.array(mv.dp)
+        along = dp / np.linalg.norm(dp) if np.any(dp) else np.zeros(3)
+        # bar position and heading (e2 . n) relative to the moving equilibrium: rows of T x - E r
+        Tb, Eb = T[[0, 1, 2, 4]], E[[0, 1, 2, 4]]
+        k_end = round(mv.transition_time / DT)
         for k in range(r.shape[0]):
+            if k >= k_end:
+                bar = x @ Tb.T - Eb @ r[k]  # (B, 4)
+                over_m = np.maximum(over_m, bar[:, :3] @ along)
+                over_r = np.maximum(over_r, np.sign(mv.dyaw) * bar[:, 3])
             u = np.einsum("bj,bji->bi", x, KT_t) - KEr[k]  # K (T x - E r)
             u[:, 2] += hover[0]
             u[:, 5] += hover[1]
@@ -247,7 +275,7 @@ def _peaks(
                 for level, idx, _col in chan:
                     peak_sat = np.maximum(peak_sat, np.abs(dz[:, idx]) / level)
             x = np.einsum("bj,bji->bi", x, Phi_t) - Gr[k]
-    return peak_u, peak_sat, hover
+    return MovePeaks(peak_u, peak_sat, over_m, over_r)
 
 
 def evaluate(problem: DesignProblem, bases: Sequence[BaseGains]) -> list[Evaluation]:
@@ -266,13 +294,17 @@ def evaluate(problem: DesignProblem, bases: Sequence[BaseGains]) -> list[Evaluat
     )
     viol = viol + neg_amount
     frac = np.zeros((len(bases), 2))
-    peak_sat = np.zeros(len(bases))
+    peak_sat, over_m, over_deg = (np.zeros(len(bases)) for _ in range(3))
     if problem.moves:
-        peak_u, peak_sat, _ = _peaks(problem, A, G)
+        mp = _peaks(problem, A, G)
+        peak_sat, over_m, over_deg = mp.saturation, mp.overshoot_m, np.degrees(mp.overshoot_rad)
         if problem.max_thrust_n is not None:
-            frac = peak_u / np.array(problem.max_thrust_n)[None, :]
+            frac = mp.thrust / np.array(problem.max_thrust_n)[None, :]
             viol = viol + np.maximum(frac - problem.max_thrust_fraction, 0.0).sum(axis=1)
         viol = viol + np.maximum(peak_sat - 1.0, 0.0)
+        # overshoot over its limit, relative (a limit of 0 would make any overshoot infinite)
+        viol = viol + np.maximum(over_m / max(problem.max_overshoot_m, 1e-6) - 1.0, 0.0)
+        viol = viol + np.maximum(over_deg / max(problem.max_overshoot_deg, 1e-6) - 1.0, 0.0)
     obj = margin + PENALTY * viol
     out = []
     for k, b in enumerate(bases):
@@ -285,6 +317,8 @@ def evaluate(problem: DesignProblem, bases: Sequence[BaseGains]) -> list[Evaluat
                 negative_gains=negs,
                 peak_thrust_fraction=(float(frac[k, 0]), float(frac[k, 1])),
                 peak_saturation_ratio=float(peak_sat[k]),
+                overshoot_m=float(over_m[k]),
+                overshoot_deg=float(over_deg[k]),
                 violation=float(viol[k]),
                 objective=float(obj[k]),
             )
@@ -296,6 +330,15 @@ def design(problem: DesignProblem) -> DesignResult:
     """Global search (differential evolution) + local refinement (Powell), both bounded, seeded."""
     from scipy.optimize import differential_evolution, minimize
 
+    # searched with the limits tightened a little, so that the optimum (on a constraint, as a rule)
+    # still meets the real limits once its gains are rounded for the config file
+    inner = replace(
+        problem,
+        min_damping=problem.min_damping + TIGHTEN * (1.0 - problem.min_damping),
+        max_overshoot_m=(1.0 - TIGHTEN) * problem.max_overshoot_m,
+        max_overshoot_deg=(1.0 - TIGHTEN) * problem.max_overshoot_deg,
+        max_thrust_fraction=(1.0 - TIGHTEN) * problem.max_thrust_fraction,
+    )
     lo = np.array([b[0] for b in problem.bounds])
     hi = np.array([b[1] for b in problem.bounds])
     free = hi > lo
@@ -312,7 +355,7 @@ def design(problem: DesignProblem) -> DesignResult:
         nonlocal count
         X = full(np.atleast_2d(xf.T).T if xf.ndim == 1 else xf)
         count += X.shape[1]
-        ev = evaluate(problem, [_base(X[:, k]) for k in range(X.shape[1])])
+        ev = evaluate(inner, [_base(X[:, k]) for k in range(X.shape[1])])
         return np.array([e.objective for e in ev])
 
     before = evaluate(problem, [problem.start])[0]

@@ -47,8 +47,8 @@ SPECS: tuple[ThresholdSpec, ...] = (
 )
 
 
-EXPANSIONS = 24  # the bracket search steps 2^0 .. 2^23 times the initial step
-BISECTIONS = 48  # relative precision ~ 2^-48 of the bracket
+EXPANSIONS = 16  # the bracket search steps 2^0 .. 2^15 times the initial step (2 % of the value)
+BISECTIONS = 34  # the bracket shrinks 2^34-fold: far below the 0.1 % the closed forms are held to
 
 
 def _stable(

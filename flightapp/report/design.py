@@ -62,6 +62,8 @@ def design_problem(
     seed: int,
     maxiter: int,
     popsize: int,
+    max_overshoot_m: float = 0.001,
+    max_overshoot_deg: float = 0.05,
 ) -> DesignProblem:
     start = mission.base_gains() or base_from_vehicle_gains(mission.gains())
     tm = mission.thrust_models()
@@ -73,6 +75,8 @@ def design_problem(
         min_damping=min_damping,
         max_thrust_n=(tm[0].max_thrust, tm[1].max_thrust),
         max_thrust_fraction=max_thrust_fraction,
+        max_overshoot_m=max_overshoot_m,
+        max_overshoot_deg=max_overshoot_deg,
         saturations=mission.saturations(),
         moves=plan_moves(mission),
         seed=seed,
@@ -116,6 +120,8 @@ def evaluation_json(mission: Mission, problem: DesignProblem, ev: Evaluation) ->
             for vid, f in zip(mission.vehicle_ids, ev.peak_thrust_fraction, strict=True)
         },
         "peak_saturation_ratio": _num(ev.peak_saturation_ratio),
+        "overshoot_m": _num(ev.overshoot_m),
+        "overshoot_deg": _num(ev.overshoot_deg),
         "negative_gains": list(ev.negative_gains),
         "violation": _num(ev.violation),
         "feasible": bool(ev.feasible),
@@ -137,6 +143,8 @@ def design_json(
         "after": evaluation_json(mission, problem, result.after),
         "min_damping": problem.min_damping,
         "max_thrust_fraction": problem.max_thrust_fraction,
+        "max_overshoot_m": problem.max_overshoot_m,
+        "max_overshoot_deg": problem.max_overshoot_deg,
         "bounds": {n: list(b) for n, b in zip(GAIN_NAMES, problem.bounds, strict=True)},
         "plan_moves": len(problem.moves),
         "seed": problem.seed,
@@ -178,6 +186,10 @@ def render_design(
                   _g(a.peak_thrust_fraction[i], 3), f"<= {_g(problem.max_thrust_fraction)}")  # fmt: skip
     t.add_row("peak eq. 14 argument / level", _g(b.peak_saturation_ratio, 3),
               _g(a.peak_saturation_ratio, 3), "< 1 (0: none set)")  # fmt: skip
+    t.add_row("plan overshoot [cm]", _g(100 * b.overshoot_m, 3), _g(100 * a.overshoot_m, 3),
+              f"<= {_g(100 * problem.max_overshoot_m)}")  # fmt: skip
+    t.add_row("plan overshoot [deg]", _g(b.overshoot_deg, 3), _g(a.overshoot_deg, 3),
+              f"<= {_g(problem.max_overshoot_deg)}")  # fmt: skip
     t.add_row("per-vehicle gains <= 0", ", ".join(b.negative_gains) or "none",
               ", ".join(a.negative_gains) or "none", "none")  # fmt: skip
     for n, (lo, hi) in zip(GAIN_NAMES, problem.bounds, strict=True):

@@ -13,7 +13,9 @@ import pytest
 from flightapp.cli import main
 from tests.config.helpers import ROOT
 
-QUICK = ["--maxiter", "3", "--popsize", "5", "--local-maxfev", "60"]
+# a short search, the overshoot limits lifted (tests/core/test_design.py checks them): 3 generations
+QUICK = ["--maxiter", "3", "--popsize", "5", "--local-maxfev", "60", "--max-overshoot", "1.0",
+         "--max-overshoot-deg", "90"]
 
 
 def _copy(tmp_path: Path) -> Path:

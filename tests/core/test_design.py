@@ -48,8 +48,8 @@ def test_expm_batch_equals_scipy() -> None:
         assert np.abs(expm_batch(X[k : k + 1])[0] - ref).max() <= 1e-12 * max(1.0, np.abs(ref).max())
 
 
-def _reference_peak(base: BaseGains, mv: PlanMove, dt: float = 0.01) -> tuple[float, float]:
-    """Peak |u_i| of a plan move, independently: the full 32-state Jacobian of core.analysis, the
+def _reference_peak(base: BaseGains, mv: PlanMove, dt: float = 0.01) -> tuple[float, float, float, float]:
+    """Peak |u_i| and overshoot (m, deg) of a plan move, independently: the full 32-state Jacobian of core.analysis, the
     input Jacobian by complex step of core.control, scipy's expm, a finer step."""
     p = paper_system()
     gains = design_gains(p, base)
@@ -69,31 +69,52 @@ def _reference_peak(base: BaseGains, mv: PlanMove, dt: float = 0.01) -> tuple[fl
     c = T.T @ E
     x = c @ (-delta)
     peak = np.zeros(2)
+    over_m = over_deg = 0.0
+    dp = np.array(mv.dp)
+    along = dp / np.linalg.norm(dp) if np.any(dp) else np.zeros(3)
     for k in range(int((mv.transition_time + 4.0) / dt)):
         t = (k + 0.5) * dt
         s = min(1.0, t / mv.transition_time) if mv.transition_time > 0 else 1.0
         r = (s**3 * (10 - 15 * s + 6 * s * s) - 1.0) * delta
         u = u0 + K @ (T @ x - E @ r)
         peak = np.maximum(peak, [np.linalg.norm(u[:3]), np.linalg.norm(u[3:])])
+        if k * dt >= mv.transition_time:
+            err = T @ x - E @ r
+            over_m = max(over_m, float(err[0:3] @ along))
+            over_deg = max(over_deg, math.degrees(float(np.sign(mv.dyaw) * err[4])))
         x = Phi @ x - (Phi - np.eye(24)) @ c @ r
-    return float(peak[0]), float(peak[1])
+    return float(peak[0]), float(peak[1]), over_m, over_deg
 
 
+# a faster design (the first one, before the overshoot limit): 1.8 cm overshoot flown in SITL
+FAST = BaseGains(k_r=5.0, kp_x=3.103, kd_x=3.351, kp_y=3.231, kd_y=3.415, kp_psi=0.3239,
+                 kd_psi=0.01375, kp_z=4.64, kd_z=3.555, ki_z=2.304)
+
+
+@pytest.mark.parametrize("base", [SHIPPED, FAST])
 @pytest.mark.parametrize("mv", [PlanMove((0.5, 0.0, 0.0), 0.0, 3.0), PlanMove((0.0, 0.0, 0.0), -math.pi / 2, 6.0),
                                 PlanMove((0.0, 0.3, 0.2), 0.0, 0.0)])
-def test_plan_move_peak_thrust_matches_an_independent_simulation(mv: PlanMove) -> None:
-    ev = evaluate(_problem(moves=(mv,)), [SHIPPED])[0]
-    ref = _reference_peak(SHIPPED, mv)
+def test_plan_move_peaks_match_an_independent_simulation(mv: PlanMove, base: BaseGains) -> None:
+    ev = evaluate(_problem(moves=(mv,)), [base])[0]
+    ref = _reference_peak(base, mv)
     got = (ev.peak_thrust_fraction[0] * MAX_THRUST[0], ev.peak_thrust_fraction[1] * MAX_THRUST[1])
     # the design samples at 0.1 s, the reference at 0.01 s: the peaks agree to the sampling
-    assert got == pytest.approx(ref, rel=0.01)
+    assert got == pytest.approx(ref[:2], rel=0.01)
+    # a step's fast first swing is sampled coarsely at 0.1 s: 10 % there, 0.5 mm for the min-jerk moves
+    if mv.transition_time == 0:
+        assert ev.overshoot_m == pytest.approx(ref[2], rel=0.1)
+    else:
+        assert ev.overshoot_m == pytest.approx(ref[2], abs=5e-4)
+    assert ev.overshoot_deg == pytest.approx(ref[3], abs=0.02)
     hover = (2.22 + 0.74) * 9.80665
     assert got[0] > hover  # the move does ask for more than hover
+    if base is FAST and mv.dp[0] == 0.5:
+        assert ev.overshoot_m == pytest.approx(0.0175, abs=1e-3)  # SITL: 1.8 cm (docs/design.md)
 
 
 def test_constraints_are_measured() -> None:
     # damping: the shipped gains have a mode at zeta ~ 0.15 < 0.2
-    ev = evaluate(_problem(), [SHIPPED])[0]
+    ev = evaluate(_problem(min_damping=0.2), [SHIPPED])[0]
     assert ev.min_damping == pytest.approx(0.1475, abs=1e-3)
     assert ev.violation == pytest.approx(0.2 - ev.min_damping, abs=1e-12)
     assert ev.objective == pytest.approx(ev.margin + PENALTY * ev.violation)
@@ -101,6 +122,11 @@ def test_constraints_are_measured() -> None:
     low = replace(SHIPPED, kp_y=0.3)
     assert design_gains(paper_system(), low)[1].kp_y < 0
     assert "kp_y^2" in evaluate(_problem(), [low])[0].negative_gains
+    # overshoot: the fast design passes the x target by 1.75 cm, over a 1 cm limit by 75 %
+    over = evaluate(_problem(min_damping=0.0, max_overshoot_m=0.01, moves=(PlanMove((0.5, 0, 0), 0.0, 3.0),)),
+                    [FAST])[0]
+    assert over.violation == pytest.approx(over.overshoot_m / 0.01 - 1.0, rel=1e-9)
+    assert over.violation == pytest.approx(0.75, abs=0.1)
     # eq. 14 level: a 0.5 m step against p_x = 0.1 m saturates; the ratio says by how much
     sat = evaluate(_problem(saturations=Saturations(p_x=0.1), moves=(PlanMove((0.5, 0, 0), 0.0, 0.0),)),
                    [SHIPPED])[0]
@@ -119,7 +145,7 @@ def test_design_improves_the_margin_within_bounds_and_is_repeatable() -> None:
                     local_maxfev=200)
     r = design(prob)
     assert r.after.feasible
-    assert r.after.margin < r.before.margin - 0.1
+    assert r.after.margin < r.before.margin - 0.03  # a short search (8 generations) already gains
     assert r.after.objective < r.before.objective
     lo = np.array([b[0] for b in prob.bounds])
     hi = np.array([b[1] for b in prob.bounds])

@@ -843,7 +843,7 @@ def _add_design(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         help="put the designed base gains into the config file's gains.base (comments kept)",
     )
     for flag, kind, default, meta, text in (
-        ("--min-damping", float, 0.15, "ZETA", "damping-ratio floor of every mode (default 0.15)"),
+        ("--min-damping", float, 0.1, "ZETA", "damping-ratio floor of every mode (default 0.1)"),
         (
             "--max-thrust-fraction",
             float,

@@ -13,6 +13,8 @@ linearization (eq. 16, xi* of eq. 15) [1/s], plus PENALTY times the sum of the c
     argument (position error, velocity, yaw rate, integral) stays below its level s;
   - thrust: the peak force |u_i| of each vehicle on the plan moves stays below
     max_thrust_fraction x its maximum thrust (the headroom preflight keeps above hover);
+  - settling: after each plan move's transition the bar is within 2 cm and 1 deg of the
+    reference at least as soon as with the config's gains (max_settling_s, default: theirs);
   - overshoot: after each plan move's transition the bar passes its target by at most
     max_overshoot_m along the move and max_overshoot_deg in a turn's sense (the linear model
     predicts the SITL overshoot: 1.75 cm linear vs 1.8 cm flown for a design without this limit,
@@ -54,7 +56,8 @@ PENALTY = 1000.0  # [1/s] per unit of violation: any violation outweighs any mar
 TIGHTEN = 0.03  # the search's limits are this fraction inside the real ones (see design)
 POSITIVE_GAINS = ("k_r", "kp_x", "kd_x", "kp_y", "kd_y", "kp_z", "kd_z", "ki_z")
 DT = 0.1  # [s] step of the plan-move responses (exact discretization; peaks sampled at 10 Hz)
-SETTLE = 4.0  # [s] simulated after each transition ends
+SETTLE = 6.0  # [s] simulated after each transition ends
+SETTLE_BAND_M, SETTLE_BAND_DEG = 0.02, 1.0  # settled: within 2 cm and 1 deg of the reference
 
 # Default bounds (SI: kp [1/s^2], kd [1/s], ki_z [1/s^3]); k_r defaults to fixed at the config's value
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
@@ -86,11 +89,14 @@ class DesignProblem:
     m_hat: float
     start: BaseGains  # the config's gains: the fixed ones and the "before" of the report
     bounds: tuple[tuple[float, float], ...]  # per gain in GAIN_ORDER
-    min_damping: float = 0.15
+    min_damping: float = 0.1
     max_thrust_n: tuple[float, float] | None = None
     max_thrust_fraction: float = 1.0
     max_overshoot_m: float = 0.001  # past the target after a plan move's transition [m]
     max_overshoot_deg: float = 0.05  # past the target heading after a turn [deg]
+    # per plan move: settling time limit [s] (to SETTLE_BAND_M / _DEG after the transition); None:
+    # free. design() sets it to the config gains' own, so the plan settles at least as fast
+    max_settling_s: tuple[float, ...] | None = None
     saturations: Saturations = field(default_factory=Saturations)
     moves: tuple[PlanMove, ...] = ()
     seed: int = 0
@@ -123,6 +129,7 @@ class Evaluation:
     peak_saturation_ratio: float  # max over saturated channels of peak |argument| / level (0: none)
     overshoot_m: float  # largest overshoot past a plan move's target after its transition [m]
     overshoot_deg: float  # the same for the heading after a turn [deg]
+    settling_s: tuple[float, ...]  # per plan move, to SETTLE_BAND_M and _DEG after the transition [s]
     violation: float
     objective: float
 
@@ -210,6 +217,7 @@ class MovePeaks:
     saturation: FloatArray  # (B,) peak |argument| / level over the saturated channels
     overshoot_m: FloatArray  # (B,) past the target along the move, after the transition [m]
     overshoot_rad: FloatArray  # (B,) past the target heading in the turn's sense [rad]
+    settling: FloatArray  # (B, moves) [s]; SETTLE when still outside the band at the horizon
 
 
 def _peaks(problem: DesignProblem, A: FloatArray, G: FloatArray) -> MovePeaks:
@@ -245,10 +253,12 @@ def _peaks(problem: DesignProblem, A: FloatArray, G: FloatArray) -> MovePeaks:
     peak_sat = np.zeros(B)
     over_m = np.zeros(B)
     over_r = np.zeros(B)
+    settling = np.zeros((B, len(problem.moves)))
     Phi_t = np.ascontiguousarray(np.transpose(Phi, (0, 2, 1)))
     KT_t = np.ascontiguousarray(np.transpose(KT, (0, 2, 1)))
-    for mv in problem.moves:
+    for j, mv in enumerate(problem.moves):
         r = _move_profile(mv)
+        last_out = np.full(B, -1)
         # x(0): the old equilibrium in the new frame = the new one displaced by -delta
         x = np.broadcast_to(-(c @ np.array([*mv.dp, mv.dyaw])), (B, c.shape[0])).copy()
         Gr = np.einsum("bij,kj->kbi", Gam, r)  # (n, B, 24): the reference's push at each step
@@ -263,6 +273,10 @@ def _peaks(problem: DesignProblem, A: FloatArray, G: FloatArray) -> MovePeaks:
                 bar = x @ Tb.T - Eb @ r[k]  # (B, 4)
                 over_m = np.maximum(over_m, bar[:, :3] @ along)
                 over_r = np.maximum(over_r, np.sign(mv.dyaw) * bar[:, 3])
+                outside = (np.sqrt((bar[:, :3] ** 2).sum(axis=1)) > SETTLE_BAND_M) | (
+                    np.abs(bar[:, 3]) > math.radians(SETTLE_BAND_DEG)
+                )
+                last_out = np.where(outside, k, last_out)
             u = np.einsum("bj,bji->bi", x, KT_t) - KEr[k]  # K (T x - E r)
             u[:, 2] += hover[0]
             u[:, 5] += hover[1]
@@ -275,7 +289,8 @@ def _peaks(problem: DesignProblem, A: FloatArray, G: FloatArray) -> MovePeaks:
                 for level, idx, _col in chan:
                     peak_sat = np.maximum(peak_sat, np.abs(dz[:, idx]) / level)
             x = np.einsum("bj,bji->bi", x, Phi_t) - Gr[k]
-    return MovePeaks(peak_u, peak_sat, over_m, over_r)
+        settling[:, j] = np.maximum(last_out + 1 - k_end, 0) * DT
+    return MovePeaks(peak_u, peak_sat, over_m, over_r, settling)
 
 
 def evaluate(problem: DesignProblem, bases: Sequence[BaseGains]) -> list[Evaluation]:
@@ -295,6 +310,7 @@ def evaluate(problem: DesignProblem, bases: Sequence[BaseGains]) -> list[Evaluat
     viol = viol + neg_amount
     frac = np.zeros((len(bases), 2))
     peak_sat, over_m, over_deg = (np.zeros(len(bases)) for _ in range(3))
+    settle = np.zeros((len(bases), len(problem.moves)))
     if problem.moves:
         mp = _peaks(problem, A, G)
         peak_sat, over_m, over_deg = mp.saturation, mp.overshoot_m, np.degrees(mp.overshoot_rad)
@@ -305,6 +321,10 @@ def evaluate(problem: DesignProblem, bases: Sequence[BaseGains]) -> list[Evaluat
         # overshoot over its limit, relative (a limit of 0 would make any overshoot infinite)
         viol = viol + np.maximum(over_m / max(problem.max_overshoot_m, 1e-6) - 1.0, 0.0)
         viol = viol + np.maximum(over_deg / max(problem.max_overshoot_deg, 1e-6) - 1.0, 0.0)
+        settle = mp.settling
+        if problem.max_settling_s is not None:
+            lim = np.maximum(np.array(problem.max_settling_s), DT)
+            viol = viol + (np.maximum(settle - lim[None, :], 0.0) / lim[None, :]).sum(axis=1)
     obj = margin + PENALTY * viol
     out = []
     for k, b in enumerate(bases):
@@ -319,6 +339,7 @@ def evaluate(problem: DesignProblem, bases: Sequence[BaseGains]) -> list[Evaluat
                 peak_saturation_ratio=float(peak_sat[k]),
                 overshoot_m=float(over_m[k]),
                 overshoot_deg=float(over_deg[k]),
+                settling_s=tuple(float(v) for v in settle[k]),
                 violation=float(viol[k]),
                 objective=float(obj[k]),
             )
@@ -332,6 +353,9 @@ def design(problem: DesignProblem) -> DesignResult:
 
     # searched with the limits tightened a little, so that the optimum (on a constraint, as a rule)
     # still meets the real limits once its gains are rounded for the config file
+    start_ev = evaluate(problem, [problem.start])[0]
+    if problem.max_settling_s is None:  # settle at least as fast as the config's gains
+        problem = replace(problem, max_settling_s=start_ev.settling_s)
     inner = replace(
         problem,
         min_damping=problem.min_damping + TIGHTEN * (1.0 - problem.min_damping),

@@ -122,6 +122,7 @@ def evaluation_json(mission: Mission, problem: DesignProblem, ev: Evaluation) ->
         "peak_saturation_ratio": _num(ev.peak_saturation_ratio),
         "overshoot_m": _num(ev.overshoot_m),
         "overshoot_deg": _num(ev.overshoot_deg),
+        "settling_s": [_num(v) for v in ev.settling_s],
         "negative_gains": list(ev.negative_gains),
         "violation": _num(ev.violation),
         "feasible": bool(ev.feasible),
@@ -190,6 +191,8 @@ def render_design(
               f"<= {_g(100 * problem.max_overshoot_m)}")  # fmt: skip
     t.add_row("plan overshoot [deg]", _g(b.overshoot_deg, 3), _g(a.overshoot_deg, 3),
               f"<= {_g(problem.max_overshoot_deg)}")  # fmt: skip
+    t.add_row("plan settling (linear) [s]", " ".join(_g(v, 3) for v in b.settling_s),
+              " ".join(_g(v, 3) for v in a.settling_s), "<= before")  # fmt: skip
     t.add_row("per-vehicle gains <= 0", ", ".join(b.negative_gains) or "none",
               ", ".join(a.negative_gains) or "none", "none")  # fmt: skip
     for n, (lo, hi) in zip(GAIN_NAMES, problem.bounds, strict=True):

@@ -48,7 +48,9 @@ def test_expm_batch_equals_scipy() -> None:
         assert np.abs(expm_batch(X[k : k + 1])[0] - ref).max() <= 1e-12 * max(1.0, np.abs(ref).max())
 
 
-def _reference_peak(base: BaseGains, mv: PlanMove, dt: float = 0.01) -> tuple[float, float, float, float]:
+def _reference_peak(
+    base: BaseGains, mv: PlanMove, dt: float = 0.01
+) -> tuple[float, float, float, float, float]:
     """Peak |u_i| and overshoot (m, deg) of a plan move, independently: the full 32-state Jacobian of core.analysis, the
     input Jacobian by complex step of core.control, scipy's expm, a finer step."""
     p = paper_system()
@@ -69,10 +71,10 @@ def _reference_peak(base: BaseGains, mv: PlanMove, dt: float = 0.01) -> tuple[fl
     c = T.T @ E
     x = c @ (-delta)
     peak = np.zeros(2)
-    over_m = over_deg = 0.0
+    over_m = over_deg = settle = 0.0
     dp = np.array(mv.dp)
     along = dp / np.linalg.norm(dp) if np.any(dp) else np.zeros(3)
-    for k in range(int((mv.transition_time + 4.0) / dt)):
+    for k in range(int((mv.transition_time + 6.0) / dt)):
         t = (k + 0.5) * dt
         s = min(1.0, t / mv.transition_time) if mv.transition_time > 0 else 1.0
         r = (s**3 * (10 - 15 * s + 6 * s * s) - 1.0) * delta
@@ -82,8 +84,10 @@ def _reference_peak(base: BaseGains, mv: PlanMove, dt: float = 0.01) -> tuple[fl
             err = T @ x - E @ r
             over_m = max(over_m, float(err[0:3] @ along))
             over_deg = max(over_deg, math.degrees(float(np.sign(mv.dyaw) * err[4])))
+            if np.linalg.norm(err[0:3]) > 0.02 or abs(math.degrees(err[4])) > 1.0:
+                settle = (k + 1) * dt - mv.transition_time
         x = Phi @ x - (Phi - np.eye(24)) @ c @ r
-    return float(peak[0]), float(peak[1]), over_m, over_deg
+    return float(peak[0]), float(peak[1]), over_m, over_deg, settle
 
 
 # a faster design (the first one, before the overshoot limit): 1.8 cm overshoot flown in SITL
@@ -106,6 +110,7 @@ def test_plan_move_peaks_match_an_independent_simulation(mv: PlanMove, base: Bas
     else:
         assert ev.overshoot_m == pytest.approx(ref[2], abs=5e-4)
     assert ev.overshoot_deg == pytest.approx(ref[3], abs=0.02)
+    assert ev.settling_s[0] == pytest.approx(ref[4], abs=0.11)  # sampled at 0.1 s
     hover = (2.22 + 0.74) * 9.80665
     assert got[0] > hover  # the move does ask for more than hover
     if base is FAST and mv.dp[0] == 0.5:
@@ -141,8 +146,9 @@ def test_constraints_are_measured() -> None:
 @pytest.mark.timeout(300)
 def test_design_improves_the_margin_within_bounds_and_is_repeatable() -> None:
     # damping floor 0.1: the shipped gains (zeta 0.147) are feasible, so the margin itself must improve
+    # (settling and overshoot limits lifted here: this is about the search, not the limits)
     prob = _problem(moves=(PlanMove((0.5, 0, 0), 0.0, 3.0),), min_damping=0.1, maxiter=8, popsize=6,
-                    local_maxfev=200)
+                    local_maxfev=200, max_settling_s=(10.0,), max_overshoot_m=0.05)
     r = design(prob)
     assert r.after.feasible
     assert r.after.margin < r.before.margin - 0.03  # a short search (8 generations) already gains
@@ -155,3 +161,14 @@ def test_design_improves_the_margin_within_bounds_and_is_repeatable() -> None:
     assert np.all(x <= hi + 1e-12)
     assert r.after.base.k_r == SHIPPED.k_r  # fixed by default: the autopilot's bandwidth
     assert design(prob) == r  # same seed, same gains
+
+
+@pytest.mark.timeout(300)
+def test_design_settles_the_plan_at_least_as_fast_as_the_start_gains() -> None:
+    prob = _problem(moves=(PlanMove((0.5, 0, 0), 0.0, 3.0), PlanMove((0, 0, 0), -math.pi / 2, 6.0)),
+                    min_damping=0.1, max_overshoot_m=0.05, maxiter=4, popsize=6, local_maxfev=100)
+    assert prob.max_settling_s is None  # default: the start gains' own settling is the limit
+    r = design(prob)
+    assert r.after.feasible
+    assert all(a <= b + 1e-12 for a, b in zip(r.after.settling_s, r.before.settling_s, strict=True))
+    assert r.before.settling_s == pytest.approx((2.5, 1.0), abs=0.11)

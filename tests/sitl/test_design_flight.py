@@ -16,8 +16,8 @@ from tests.sitl.flights import MISSIONS, fly_sitl
 
 BOTH_PYMAVLINK = ["vehicles[0].link.backend=pymavlink", "vehicles[1].link.backend=pymavlink"]
 # `flightapp design missions/paper_experiment.yaml --json` (defaults, seed 0): after.base_gains
-DESIGNED = {"k_r": 5.0, "kp_x": 2.549, "kd_x": 3.167, "kp_y": 2.733, "kd_y": 3.636, "kp_psi": 0.02275,
-            "kd_psi": 0.0008764, "kp_z": 3.896, "kd_z": 2.601, "ki_z": 1.873}
+DESIGNED = {"k_r": 5.0, "kp_x": 2.864, "kd_x": 3.535, "kp_y": 2.389, "kd_y": 3.117, "kp_psi": 0.3138,
+            "kd_psi": 0.00217, "kp_z": 2.839, "kd_z": 3.354, "ki_z": 0.9014}
 DESIGNED_SET = [f"gains.base.{n}={DESIGNED[n]!r}" for n in GAIN_NAMES]
 # The paper's transitions (x move, 90 deg turn, y move) closer together, and no pushes: the same
 # moves in 60 s of plan instead of 125 s
@@ -26,12 +26,12 @@ SHORT = ["plan.steps[1].goto.at=15.0", "plan.steps[2].goto.at=25.0", "plan.steps
 
 
 def test_the_designed_gains_are_what_design_reports() -> None:
-    """The constant above is the design's output: feasible, margin -0.596 1/s (docs/design.md)."""
+    """The constant above is the design's output: feasible, margin -0.507 1/s (docs/design.md)."""
     m = load_mission(MISSIONS / "paper_experiment.yaml", DESIGNED_SET)
-    prob = design_problem(m, 0.15, 1.0, 0, 40, 12, 0.001, 0.05)
+    prob = design_problem(m, 0.1, 1.0, 0, 40, 12, 0.001, 0.05)
     ev = evaluate(prob, [m.base_gains()])[0]  # type: ignore[list-item]
     assert ev.feasible
-    assert ev.margin == pytest.approx(-0.596, abs=1e-3)
+    assert ev.margin == pytest.approx(-0.507, abs=1e-3)
 
 
 def _fly(tmp_path: Path, extra: list[str]) -> list[StepMetrics]:

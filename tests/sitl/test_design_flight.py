@@ -53,5 +53,5 @@ def test_designed_gains_settle_at_least_as_well_as_the_shipped(tmp_path: Path) -
     for a, b in zip(shipped, designed, strict=True):
         assert b.settling_s is not None, f"{b.label}: designed gains did not settle"
         assert a.settling_s is None or b.settling_s <= a.settling_s, (a, b)
-        assert b.overshoot_m <= a.overshoot_m + 0.005, (a, b)
-        assert b.overshoot_deg <= a.overshoot_deg + 0.2, (a, b)
+        assert b.overshoot_m <= a.overshoot_m + 0.001, (a, b)  # 1 mm: the flight's noise
+        assert b.overshoot_deg <= a.overshoot_deg + 0.05, (a, b)

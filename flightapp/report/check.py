@@ -183,7 +183,7 @@ def format_eigenvalues(eigs: list[complex], digits: int = 3) -> str:
 def threshold_table(report: StabilityReport, numeric: Thresholds) -> Table:
     """Closed form (section VI) beside the bisection on the 24 eigenvalues, with their difference."""
     tt = Table(
-        title="Thresholds: closed form vs numeric (bisection on the 24 eigenvalues)",
+        title="Thresholds: closed form vs numeric (bisection)",
         title_justify="left",
         show_edge=False,
     )
@@ -316,7 +316,8 @@ def render_check(
     if numeric is not None:
         console.print(threshold_table(report, numeric))
         console.print(
-            "  (a closed form covers only its Gamma/C3 blocks; where it differs, a block it leaves "
+            "  (numeric: bisection on the 24 eigenvalues. A closed form covers only its Gamma/C3 "
+            "blocks; where it differs, a block it leaves "
             "out, e.g. A_psi as a general C5, sets the boundary: the numeric value is the one of "
             "the full linearization)"
         )

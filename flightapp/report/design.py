@@ -200,7 +200,7 @@ def render_design(
                   "fixed" if lo == hi else f"[{_g(lo)}, {_g(hi)}]")  # fmt: skip
     console.print(t)
     per_b, per_a = design_gains(problem.params, b.base), design_gains(problem.params, a.base)
-    pt = Table(title="Per-vehicle gains (eqs. 30, 33, 35), before -> after", title_justify="left",
+    pt = Table(title="Per-vehicle gains (eqs. 30, 33, 35)", title_justify="left",
                show_edge=False)  # fmt: skip
     pt.add_column("gain")
     for vid in mission.vehicle_ids:
@@ -209,7 +209,7 @@ def render_design(
         pt.add_row(n, *(f"{_g(getattr(x, n))} -> {_g(getattr(y, n))}"
                         for x, y in zip(per_b, per_a, strict=True)))  # fmt: skip
     console.print(pt)
-    th = Table(title="Thresholds on the base gains (numeric: bisection on the 24 eigenvalues)",
+    th = Table(title="Thresholds, numeric (bisection on the 24 eigenvalues)",
                title_justify="left", show_edge=False)  # fmt: skip
     for col in ("threshold", "before", "after"):
         th.add_column(col, justify="left" if col == "threshold" else "right")

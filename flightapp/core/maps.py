@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from flightapp.core.analysis import asymmetry_verdict
+from flightapp.core.analysis import asymmetry_verdict, linear_constants
 from flightapp.core.batch import ParamBatch, designed_gain_arrays, gain_array, spectra
 from flightapp.core.gains import design_gains
 from flightapp.core.params import BaseGains, SystemParams, VehicleParams
@@ -59,6 +59,7 @@ class AsymmetryMap:
     cable_ratios: FloatArray  # l1/l2 (columns)
     margin: FloatArray  # (rows, columns) [1/s]
     bad: NDArray[np.bool_]  # Remark 7 exact: a p1 < 0 (a proportional gain needs a positive floor)
+    p1_min: FloatArray  # min(p1_x, p1_y): its zero contour is the good / bad boundary
 
 
 def asymmetry_map(
@@ -73,11 +74,14 @@ def asymmetry_map(
     batch = ParamBatch.of(systems, [m_hat] * len(systems))
     shape = (len(mass_ratios), len(cable_ratios))
     bad = np.array([asymmetry_verdict(p) == "bad" for p in systems]).reshape(shape)
+    lcs = [linear_constants(p) for p in systems]
+    p1 = np.array([min(c.p1_x, c.p1_x if c.p1_y is None else c.p1_y) for c in lcs]).reshape(shape)
     return AsymmetryMap(
         np.asarray(mass_ratios, dtype=float),
         np.asarray(cable_ratios, dtype=float),
         spectra(batch, G).margin().reshape(shape),
         bad,
+        p1,
     )
 
 

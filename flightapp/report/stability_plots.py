@@ -160,9 +160,11 @@ def asymmetry_figure(path: Path, name: str, params: Any, base: BaseGains, m_hat:
     cs = ax.contourf(crs, mrs, amap.margin, levels=np.linspace(-lim, lim, 41), cmap="RdYlGn_r")
     fig.colorbar(cs, ax=ax, label="margin with the designed gains [1/s]")
     ax.contour(crs, mrs, amap.margin, levels=[0.0], colors="black", linewidths=2.0)
-    ax.contourf(crs, mrs, amap.bad.astype(float), levels=[0.5, 1.5], colors="none",
-                hatches=["//"])  # fmt: skip
-    ax.contour(crs, mrs, amap.bad.astype(float), levels=[0.5], colors="navy", linewidths=1.2)
+    # bad where min(p1_x, p1_y) < 0: hatched, bounded by its (smooth) zero contour
+    lo_p1 = float(np.min(amap.p1_min))
+    if lo_p1 < 0:
+        ax.contourf(crs, mrs, amap.p1_min, levels=[lo_p1 - 1.0, 0.0], colors="none", hatches=["//"])
+    ax.contour(crs, mrs, amap.p1_min, levels=[0.0], colors="navy", linewidths=1.2)
     ax.plot([cr0], [mr0], marker="*", markersize=16, color="white", markeredgecolor="black")
     ax.set_xscale("log")
     ax.set_yscale("log")

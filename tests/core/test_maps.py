@@ -44,6 +44,7 @@ def test_asymmetry_map_keeps_sums_and_uses_the_exact_verdict() -> None:
             s = with_ratios(p, mr, cr)
             assert amap.bad[a, b] == (asymmetry_verdict(s) == "bad")
             assert amap.margin[a, b] == pytest.approx(_margin(s, SHIPPED), abs=1e-10)
+            assert (amap.p1_min[a, b] < -1e-9) == amap.bad[a, b]  # the contour's sign is the verdict
     assert not amap.bad[1, 1]  # symmetric
     assert amap.bad.any()
 

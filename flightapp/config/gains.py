@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, PlainValidator, model_validator
+from pydantic import Field, PlainValidator, field_validator, model_validator
 
-from flightapp.config.fields import Positive, Real, Strict, raise_issues
+from flightapp.config.fields import Loc, Positive, Real, Strict, fmt, raise_issues
 from flightapp.core.params import BaseGains, Saturations, VehicleGains
 
 GAIN_NAMES = ("k_r", "kp_x", "kd_x", "kp_y", "kd_y", "kp_psi", "kd_psi", "kp_z", "kd_z", "ki_z")
@@ -37,6 +37,25 @@ class GainSet(Strict):
 class GainsConfig(Strict):
     base: GainSet | None = Field(None, description="base gains: per-vehicle gains by design_gains")
     per_vehicle: dict[str, GainSet] | None = Field(None, description="vehicle id -> explicit gains")
+    bounds: dict[str, tuple[Real, Real]] | None = Field(
+        None, description="flightapp design: base gain name -> [lo, hi] (SI; lo = hi fixes it)"
+    )
+
+    @field_validator("bounds")
+    @classmethod
+    def _bounds(
+        cls, b: dict[str, tuple[float, float]] | None
+    ) -> dict[str, tuple[float, float]] | None:
+        issues: list[tuple[Loc, str]] = []
+        for name, (lo, hi) in (b or {}).items():
+            if name not in GAIN_NAMES:
+                issues.append(((name,), f"not a gain (one of: {', '.join(GAIN_NAMES)})"))
+            elif lo > hi:
+                issues.append(((name,), f"[{fmt(lo)}, {fmt(hi)}]: lo must not exceed hi"))
+            elif name == "k_r" and lo <= 0:
+                issues.append(((name,), f"k_r bounds must be > 0, got {fmt(lo)}"))
+        raise_issues(issues)
+        return b
 
     @model_validator(mode="after")
     def _one_kind(self) -> GainsConfig:

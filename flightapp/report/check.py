@@ -12,8 +12,9 @@ from rich.text import Text
 
 from flightapp.config.loader import Mission
 from flightapp.config.schema import GAIN_NAMES
-from flightapp.core.analysis import StabilityReport
+from flightapp.core.analysis import StabilityReport, Thresholds
 from flightapp.core.params import VehicleGains
+from flightapp.core.robust import RobustResult
 
 JSON_VERSION = 1
 
@@ -54,10 +55,12 @@ def check_json(
     report: StabilityReport,
     required_margin: float = 0.0,
     failures: list[str] | None = None,
+    numeric: Thresholds | None = None,
 ) -> dict[str, Any]:
     """The JSON object of docs/check-json.md (version 1). Vehicle 1 = first vehicle listed.
 
     failures: reasons beyond the eigenvalues that make the check fail (e.g. no saturated equilibrium).
+    numeric: the thresholds by bisection on the 24 eigenvalues (`thresholds_numeric`).
     """
     failures = failures or []
     params = mission.system_params()
@@ -96,7 +99,15 @@ def check_json(
             "kp_y_min": _num(th.kp_y_min),
             "ki_z_max": _num(th.ki_z_max),
             "kr_min": _num(th.kr_min),
+            "kd_x_min": _num(th.kd_x_min),
+            "kd_y_min": _num(th.kd_y_min),
+            "kd_z_min": _num(th.kd_z_min),
         },
+        **(
+            {}
+            if numeric is None
+            else {"thresholds_numeric": {k: _num(v) for k, v in numeric.as_pairs()}}
+        ),
         "conditions": [
             {
                 "name": c.name,
@@ -130,6 +141,23 @@ def check_json(
     }
 
 
+def robust_json(r: RobustResult) -> dict[str, Any]:
+    """The `robust` object of docs/check-json.md (present with --robust)."""
+    return {
+        "certified": bool(r.certified),
+        "nominal_margin": _num(r.nominal_margin),
+        "worst_margin": _num(r.worst_margin),
+        "worst_point": {k: float(v) for k, v in r.worst_point},
+        "driving_parameter": r.driving_parameter,
+        "driving_improvement": _num(r.driving_gain),
+        "per_parameter": {k: _num(v) for k, v in r.per_parameter},
+        "vertices": r.vertices,
+        "samples": r.samples,
+        "search_evaluations": r.search_evaluations,
+        "unstable_fraction": float(r.unstable_fraction),
+    }
+
+
 # ------------------------------------------------------------------------------------------ text
 
 
@@ -152,6 +180,53 @@ def format_eigenvalues(eigs: list[complex], digits: int = 3) -> str:
     return ", ".join(out)
 
 
+def threshold_table(report: StabilityReport, numeric: Thresholds) -> Table:
+    """Closed form (section VI) beside the bisection on the 24 eigenvalues, with their difference."""
+    tt = Table(
+        title="Thresholds: closed form vs numeric (bisection)",
+        title_justify="left",
+        show_edge=False,
+    )
+    for col in ("threshold", "closed form", "numeric", "difference"):
+        tt.add_column(col, justify="left" if col == "threshold" else "right")
+    for name, value in numeric.as_pairs():
+        closed = getattr(report.thresholds, name, None)
+        if closed is None or value is None:
+            diff = "-"
+        else:
+            rel = abs(value - closed) / max(abs(closed), 1e-12)
+            diff = f"{100 * rel:.2g} %" if rel <= 1e-3 else f"[yellow]{100 * rel:.3g} %[/]"
+        tt.add_row(name, _g(closed, 6), _g(value, 6), diff)
+    return tt
+
+
+def render_robust(console: Console, r: RobustResult) -> None:
+    """The robustness certificate: per-parameter worst margins, the worst case, the verdict."""
+    t = Table(
+        title=f"Robustness over the box ({r.vertices} vertices, {r.samples} random samples, "
+        f"{r.search_evaluations} local-search points)",
+        title_justify="left",
+        show_edge=False,
+    )
+    for col in ("parameter", "worst case", "worst margin alone [1/s]"):
+        t.add_column(col, justify="left" if col == "parameter" else "right")
+    alone = dict(r.per_parameter)
+    for label, value in r.worst_point:
+        t.add_row(label, _g(value, 5), _g(alone[label], 4))
+    console.print(t)
+    console.print(
+        f"nominal margin {r.nominal_margin:.3f} 1/s; worst margin found {r.worst_margin:.3f} 1/s, "
+        f"driven by {r.driving_parameter} (back to nominal: {r.driving_gain:+.3f} 1/s); "
+        f"{100 * r.unstable_fraction:.2f} % of the samples unstable"
+    )
+    need = f"< -{_g(r.required_margin)}" if r.required_margin > 0 else "< 0"
+    if r.certified:
+        verdict = Text.assemble(("ROBUST", "bold green"), f": worst margin {need} over the box")
+    else:
+        verdict = Text.assemble(("NOT ROBUST", "bold red"), f": worst margin not {need}")
+    console.print(Panel(verdict, border_style="green" if r.certified else "red", expand=False))
+
+
 def _worst(eigs: list[complex]) -> float:
     return max(e.real for e in eigs) if eigs else math.nan
 
@@ -163,6 +238,7 @@ def render_check(
     report: StabilityReport,
     required_margin: float = 0.0,
     failures: list[str] | None = None,
+    numeric: Thresholds | None = None,
 ) -> None:
     """The human report: system, gains, conditions, eigenvalues by motion, asymmetry, verdict."""
     failures = failures or []
@@ -237,6 +313,14 @@ def render_check(
         f"thresholds: kp_x_min = {_g(th.kp_x_min)}, kp_y_min = {_g(th.kp_y_min)}, "
         f"ki_z_max = {_g(th.ki_z_max)}, kr_min = {_g(th.kr_min)}"
     )
+    if numeric is not None:
+        console.print(threshold_table(report, numeric))
+        console.print(
+            "  (numeric: bisection on the 24 eigenvalues. A closed form covers only its Gamma/C3 "
+            "blocks; where it differs, a block it leaves "
+            "out, e.g. A_psi as a general C5, sets the boundary: the numeric value is the one of "
+            "the full linearization)"
+        )
 
     me = report.eigenvalues_by_motion
     et = Table(

@@ -760,11 +760,12 @@ def _add_mocap(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 def _run_mocap(args: argparse.Namespace) -> int:
     from flightapp.mocap.liveview import run_liveview
+    from flightapp.runtime.launch import sim_mocap_world
 
     mission = _load_mission(args, with_gains=False)
     if mission is None:
         return EXIT_INVALID
-    return run_liveview(mission, args)
+    return run_liveview(mission, args, sim_mocap_world)
 
 
 # -------------------------------------------------------------------------------------- calibrate

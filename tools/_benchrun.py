@@ -9,7 +9,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -23,18 +22,13 @@ import numpy as np
 from flightapp.flight.profile import Phase
 from flightapp.log.flightlog import read_channel
 from flightapp.log.records import CONTROL
+from flightapp.mavlink.udp import free_udp_port
 
 ROOT = Path(__file__).resolve().parent.parent
 TOOLS = ROOT / "tools"
 PY = sys.executable
 DEFAULT_MISSION = ROOT / "missions" / "paper_experiment.yaml"
 PREFIX: list[str] = []  # e.g. ["chrt", "-f", "10"] (--chrt): run every bench process at RT priority
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass

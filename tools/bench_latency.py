@@ -45,6 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
+from flightapp.mavlink.udp import free_udp_port
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _benchrun import (  # tools/_benchrun.py: the shared pieces
@@ -55,7 +57,6 @@ from _benchrun import (  # tools/_benchrun.py: the shared pieces
     TOOLS,
     RunStats,
     combine,
-    free_udp_port,
     pct,
     print_table,
     run_app_retry,

@@ -30,7 +30,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from flightapp.runtime.launch import free_udp_port
+from flightapp.mavlink.udp import free_udp_port
 
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux asm-generic value
 SET_ATTITUDE_TARGET = 82

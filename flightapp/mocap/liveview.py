@@ -13,16 +13,17 @@ mocap section cannot be used.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import time
 from collections import deque
+from collections.abc import Callable
+from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from flightapp.clock import WallClock
+from flightapp.clock import Clock, WallClock
 from flightapp.config.loader import Mission
 from flightapp.mocap.adapters import MocapConfigError, MocapSource, make_mocap_source
 from flightapp.mocap.conventions import quat_to_matrix
@@ -280,36 +281,17 @@ async def _live(
     return 0 if model.frames > 0 else 1
 
 
-async def _live_sim(mission: Mission, duration: float | None, tui: bool) -> int:
-    """`flightapp mocap MISSION --sim`: the SITL world as `flightapp fly --sim` starts it (physics,
-    mock autopilots, the configured system's emulator; OS-chosen ports), viewed through the
-    configured system's adapter."""
-    from flightapp.runtime.launch import free_udp_port
-    from flightapp.sim.mocap_servers.mission import open_sim_mocap_source
-    from flightapp.sim.world import SimWorld
+# the SITL world around the mission's mocap adapter, opened (runtime.launch.sim_mocap_world): handed
+# in by the CLI, since nothing below the launcher imports the simulator
+SimWorld = Callable[[Mission, Clock], AbstractAsyncContextManager[MocapSource]]
 
-    clock = WallClock()
-    sim_mocap, source, port = await open_sim_mocap_source(mission, clock, auto_ports=True)
-    world = SimWorld(
-        mission,
-        clock,
-        api_ports=(free_udp_port(), free_udp_port()),
-        gcs_port=free_udp_port(),
-        mocap_target=("127.0.0.1", port),
-        mocap_sink=sim_mocap.sink,
-    )
-    source.describe.append(f"sim: the SITL world streams through the {sim_mocap.describe}")
-    world_task = asyncio.create_task(world.run(), name="sim-world")
-    try:
-        await world.ready.wait()
+
+async def _live_sim(mission: Mission, duration: float | None, tui: bool, world: SimWorld) -> int:
+    async with world(mission, WallClock()) as source:
         return await _live(mission, source, duration, tui, opened=True)
-    finally:
-        world_task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await world_task
 
 
-def run_liveview(mission: Mission, args: Any) -> int:
+def run_liveview(mission: Mission, args: Any, sim_world: SimWorld | None = None) -> int:
     """CLI entry: args.duration (s or None), args.sim (bool: start the SITL world, as `flightapp fly
     --sim` does, and view it), args.no_tui (bool: plain text once a second), args.port (int or None:
     override the local UDP port; without --sim)."""
@@ -317,7 +299,9 @@ def run_liveview(mission: Mission, args: Any) -> int:
     tui = not getattr(args, "no_tui", False)
     try:
         if getattr(args, "sim", False):
-            return asyncio.run(_live_sim(mission, duration, tui))
+            if sim_world is None:
+                raise ValueError("--sim needs the SITL world, which only the CLI starts")
+            return asyncio.run(_live_sim(mission, duration, tui, sim_world))
         source = make_mocap_source(mission, WallClock(), port=getattr(args, "port", None))
         return asyncio.run(_live(mission, source, duration, tui))
     except (MocapConfigError, ValueError) as exc:

@@ -10,7 +10,7 @@ import contextlib
 import logging
 import os
 import signal
-import socket
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -20,6 +20,8 @@ from flightapp.flight.profile import Phase, ProfileTiming
 from flightapp.links.base import Backend, LinkSettings, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter, TlogWriter
 from flightapp.mavlink.modes import Flavour
+from flightapp.mavlink.udp import free_udp_port
+from flightapp.mocap.adapters import MocapSource
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
 from flightapp.runtime.events import FlightSummary
 from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
@@ -48,12 +50,6 @@ class LaunchOptions:
     control_socket: bool = True  # serve the local control socket (flightapp abort / monitor)
     rt_priority: int | None = None  # SCHED_FIFO priority for the flight (runtime/realtime.py)
     probe: Probe = NULL_PROBE  # the runtime's stage hooks (runtime/probe.py; the benchmarks')
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def signing_key(mission: Mission, i: int) -> bytes | None:
@@ -326,3 +322,31 @@ def _run_realtime(
             return asyncio.run(fly(mission, opts, inbox))
     except RealtimeError as exc:
         raise LaunchError(str(exc)) from None
+
+
+@contextlib.asynccontextmanager
+async def sim_mocap_world(mission: Mission, clock: Clock) -> AsyncIterator[MocapSource]:
+    """For `flightapp mocap MISSION --sim`: the SITL world as `flightapp fly --sim` starts it
+    (physics, mock autopilots, the configured system's emulator; OS-chosen ports), and the
+    configured system's adapter on it, opened; the world stops when the block ends."""
+    from flightapp.sim.mocap_servers.mission import open_sim_mocap_source
+    from flightapp.sim.world import SimWorld
+
+    sim_mocap, source, port = await open_sim_mocap_source(mission, clock, auto_ports=True)
+    world = SimWorld(
+        mission,
+        clock,
+        api_ports=(free_udp_port(), free_udp_port()),
+        gcs_port=free_udp_port(),
+        mocap_target=("127.0.0.1", port),
+        mocap_sink=sim_mocap.sink,
+    )
+    source.describe.append(f"sim: the SITL world streams through the {sim_mocap.describe}")
+    world_task = asyncio.create_task(world.run(), name="sim-world")
+    try:
+        await world.ready.wait()
+        yield source
+    finally:
+        world_task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await world_task

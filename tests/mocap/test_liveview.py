@@ -127,9 +127,12 @@ def test_run_liveview_refuses_an_unusable_section(capsys: pytest.CaptureFixture[
 def test_mocap_sim_starts_the_world_and_views_it_through_the_systems_adapter(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
+    from flightapp.runtime.launch import sim_mocap_world
+
     # the paper mission says qualisys (without a host): --sim needs none, the world serves QTM RT
     m = load_mission(PAPER)
-    assert run_liveview(m, SimpleNamespace(duration=2.0, sim=True, no_tui=True, port=None)) == 0
+    args = SimpleNamespace(duration=2.0, sim=True, no_tui=True, port=None)
+    assert run_liveview(m, args, sim_mocap_world) == 0
     out = capsys.readouterr().out
     assert "QTM RT 1.25 at tcp 127.0.0.1:" in out
     assert "[SITL emulator]" in out

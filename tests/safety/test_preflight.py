@@ -16,7 +16,7 @@ from flightapp.config.limits import limits_from_mission, preflight_limits
 from flightapp.config.schema import SafetyConfig
 from flightapp.core.params import SystemParams, VehicleParams
 from flightapp.flight.estimator import BodyEstimate, StateEstimate
-from flightapp.mocap.conventions import Y_UP, SourceConvention
+from flightapp.mocap.conventions import Y_UP, Mat3, SourceConvention
 from flightapp.safety.preflight import (
     CheckResult,
     check_attitude,
@@ -291,18 +291,23 @@ def test_heading_offset_wraps_across_pi() -> None:
     )
 
 
+def _mat3(m: np.ndarray) -> Mat3:
+    r = [(float(row[0]), float(row[1]), float(row[2])) for row in m]
+    return (r[0], r[1], r[2])
+
+
 def test_y_up_mocap_read_as_z_up_fails_the_attitude_check() -> None:
     # a level vehicle facing 30 deg (ENU); the mocap system is y-up, the mission says z-up
     truth = rz(math.radians(30.0))
     ap = mocap_attitude_ned(truth)  # the autopilot's IMU sees the truth
-    src = np.array(SourceConvention(Y_UP).rotation_from_world(tuple(map(tuple, truth))))  # type: ignore[arg-type]
+    src = np.array(SourceConvention(Y_UP).rotation_from_world(_mat3(truth)))
     att, head = check_attitude("astec", ap, src, LIM)  # the adapter applies no remap
     assert not att.passed
     assert att.value == pytest.approx(30.0, abs=1e-9)  # turned 30 deg about a horizontal axis
     assert "mocap up axis or axes wrong" in att.message
     assert not head.passed
     # the correct convention brings it back, to machine precision
-    fixed = np.array(SourceConvention(Y_UP).rotation_to_world(tuple(map(tuple, src))))  # type: ignore[arg-type]
+    fixed = np.array(SourceConvention(Y_UP).rotation_to_world(_mat3(src)))
     assert not failures(check_attitude("astec", ap, fixed, LIM))
 
 
@@ -310,7 +315,7 @@ def test_y_up_mistake_is_invisible_at_the_pose_the_body_was_defined_in() -> None
     # the rigid body's own frame is the source's: level and facing the source's x axis it reads the
     # identity under any convention (docs/safety.md: turn the vehicles before preflight)
     truth = np.eye(3)
-    src = np.array(SourceConvention(Y_UP).rotation_from_world(tuple(map(tuple, truth))))  # type: ignore[arg-type]
+    src = np.array(SourceConvention(Y_UP).rotation_from_world(_mat3(truth)))
     assert not failures(check_attitude("astec", mocap_attitude_ned(truth), src, LIM))
 
 

@@ -214,7 +214,8 @@ def test_responses_only_escalate_and_hold_needs_the_operator() -> None:
     for _ in range(5):
         sup.update(bar(bar_mocap_age_s=1.0)(nominal(t)))
         t += 0.01
-    assert sup.response == Response.AUTOLAND
+    escalated: Response = sup.response  # (mypy narrowed sup.response to HOLD above)
+    assert escalated == Response.AUTOLAND
     assert not sup.operator_resume()
     assert sup.update(nominal(t)).response == Response.AUTOLAND
     assert [d.rule for d in sup.history] == ["position_error", "mocap_lost"]

@@ -22,7 +22,7 @@ import pytest
 
 from flightapp.log.flightlog import read_channel
 from flightapp.log.records import EVENT
-from flightapp.runtime.launch import free_udp_port
+from flightapp.mavlink.udp import free_udp_port
 from tests.sitl.faults import CASES, SAFE_IMPACT_MPS, FaultCase, FaultRow, Outcome, measure
 from tests.sitl.faults import outcome_of as flight_outcome
 from tests.sitl.flights import MISSIONS, ROOT, fly_sitl

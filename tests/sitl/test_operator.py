@@ -7,6 +7,7 @@ import asyncio
 import math
 import sys
 import tempfile
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 import pytest
@@ -24,8 +25,11 @@ PYM = ["vehicles[0].link.backend=pymavlink", "plan.steps[0].goto.duration=60.0"]
 
 
 def _run(
-    client, speed: float = math.inf, tmp: Path | None = None, confirm_via_inbox: bool = False
-) -> tuple[FlightSummary, object]:  # type: ignore[no-untyped-def]
+    client: Callable[[Path], Awaitable[object]],
+    speed: float = math.inf,
+    tmp: Path | None = None,
+    confirm_via_inbox: bool = False,
+) -> tuple[FlightSummary, object]:
     """Fly the hover mission on lockstep time with `client(socket_path)` running beside it."""
     # Unix socket paths are limited to ~108 bytes: pytest's tmp paths can be longer
     sock = Path(tempfile.mkdtemp(prefix="fa-")) / "ctl.sock"

@@ -9,8 +9,8 @@ import sys
 import pytest
 from pymavlink import mavutil
 
+from flightapp.mavlink.udp import free_udp_port
 from flightapp.mocap.wire import decode_frame
-from flightapp.runtime.launch import free_udp_port
 from tests.sitl.flights import MISSIONS
 
 pytestmark = pytest.mark.sitl

@@ -19,11 +19,11 @@ libmotioncapture's vicon (DataStream SDK) and vrpn backends have no emulator her
 
 from __future__ import annotations
 
-import socket
 from dataclasses import dataclass
 
 from flightapp.clock import Clock
 from flightapp.config.loader import Mission
+from flightapp.mavlink.udp import free_udp_port
 from flightapp.mocap import natnet
 from flightapp.mocap.adapters import (
     MocapSource,
@@ -61,12 +61,6 @@ class SimMocap:
             self.describe = f"{self.describe} -> udp {target[0]}:{target[1]}"
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((HOST, 0))
-        return int(s.getsockname()[1])
-
-
 async def start_sim_mocap(mission: Mission, *, auto_ports: bool) -> SimMocap:
     """Build and start (bind) the emulator of the mission's mocap system on loopback. With
     `auto_ports` every port is OS-chosen; else the mission's (or the system's default) ports."""
@@ -94,7 +88,7 @@ async def start_sim_mocap(mission: Mission, *, auto_ports: bool) -> SimMocap:
         group = (mcfg.multicast_group or natnet.MULTICAST_GROUP) if multicast else None
         data_port = natnet.DATA_PORT
         if auto_ports:
-            data_port = _free_udp_port()
+            data_port = free_udp_port(HOST)
         elif "port" in mcfg.model_fields_set:
             data_port = mcfg.port
         version = natnet.parse_version(mcfg.natnet_version) if mcfg.natnet_version else (4, 1)

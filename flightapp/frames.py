@@ -46,6 +46,12 @@ def yaw_ned_to_enu(psi_ned: float) -> float:
     return wrap_pi(math.pi / 2 - psi_ned)
 
 
+def axis_pitch_deg(n_z: float) -> float:
+    """The pitch of a unit axis n above the horizontal (world ENU): asin(n_z) in degrees, the
+    argument clamped to [-1, 1] against rounding."""
+    return math.degrees(math.asin(max(-1.0, min(1.0, n_z))))
+
+
 def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 

@@ -39,6 +39,7 @@ from flightapp.core.params import BarReference, ControllerConfig
 from flightapp.core.thrust import ThrustModel
 from flightapp.flight.estimator import StateEstimate
 from flightapp.flight.setpoints import AttitudeThrustSetpoint, force_to_setpoint
+from flightapp.frames import wrap_pi
 
 FloatArray = NDArray[np.floating]
 ZERO3 = np.zeros(3)
@@ -104,9 +105,6 @@ class FlightController:
         self._yaw_hold: tuple[float, float] | None = None
         self._t_last: float | None = None
         self._pending: _Pending | None = None
-
-    def reset_integrators(self) -> None:
-        self.xi = [0.0, 0.0]
 
     def _integrate(
         self,
@@ -225,7 +223,7 @@ class FlightController:
             tensions=np.asarray(tensions, dtype=float),
             cable_length_measured=(cables[0], cables[1]),
             position_error=est.bar.position - np.asarray(ref.position),
-            yaw_error=_wrap(math.atan2(float(n[1]), float(n[0])) - ref.yaw),
+            yaw_error=wrap_pi(math.atan2(float(n[1]), float(n[0])) - ref.yaw),
             vehicle_errors=(verr[0], verr[1]),
         )
 
@@ -242,7 +240,3 @@ class _Pending:
     setpoints: tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint]
     targets: tuple[FloatArray, FloatArray]
     xi: tuple[float, float]
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi

@@ -94,12 +94,6 @@ class AlphaBeta:
             vs[j] = v + b * r
         self.t = t
 
-    def predict(self, t: float) -> FloatArray:
-        if self.t is None:
-            return self.x
-        dt = max(0.0, t - self.t)
-        return np.array([x + v * dt for x, v in zip(self.xs, self.vs, strict=True)])
-
 
 @dataclass(frozen=True, slots=True)
 class BodyEstimate:

@@ -25,6 +25,7 @@ import numpy as np
 
 from flightapp.clock import Clock, WallClock
 from flightapp.config.loader import Mission
+from flightapp.frames import axis_pitch_deg
 from flightapp.mocap.adapters import MocapConfigError, MocapSource, make_mocap_source
 from flightapp.mocap.conventions import quat_to_matrix
 from flightapp.mocap.receiver import find_body
@@ -83,7 +84,7 @@ def geometry_checks(
     out.append(
         GeometryCheck(
             "bar tilt (axis n above horizontal)",
-            math.degrees(math.asin(max(-1.0, min(1.0, float(n[2]))))),
+            axis_pitch_deg(float(n[2])),
             None,
             "deg",
             None,

@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from flightapp.frames import axis_pitch_deg
+
 if TYPE_CHECKING:
     from flightapp.log.records import ControlRecord, F
 
@@ -167,7 +169,7 @@ def cycle_view(rec: ControlRecord, vehicle_ids: tuple[str, str]) -> CycleView:
         reference_position=None if ref is None else _t3(ref.p),
         bar_yaw_deg=None if n is None else math.degrees(math.atan2(n[1], n[0])),
         reference_yaw_deg=None if ref is None else _deg(ref.yaw),
-        bar_pitch_deg=None if n is None else math.degrees(math.asin(max(-1.0, min(1.0, n[2])))),
+        bar_pitch_deg=None if n is None else axis_pitch_deg(n[2]),
         position_error_m=None if err_p is None else math.sqrt(sum(c**2 for c in err_p)),
         yaw_error_deg=None if err is None else _deg(err.yaw),
         tensions_n=None if tens is None else _t2(tens),

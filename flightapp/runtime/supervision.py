@@ -9,7 +9,6 @@ hold, or an event.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -18,6 +17,7 @@ import numpy as np
 
 from flightapp.core.params import SystemParams
 from flightapp.flight.profile import MotionProfile, Phase
+from flightapp.frames import axis_pitch_deg
 from flightapp.links.base import AutopilotStatus
 from flightapp.runtime.control import CycleResult
 from flightapp.runtime.events import EventKind
@@ -30,7 +30,7 @@ def t3(v: Any) -> tuple[float, float, float]:
 
 def bar_pitch_deg(n: Any) -> float:
     """The bar's pitch from its axis n (world ENU): asin(n_z), in degrees."""
-    return math.degrees(math.asin(max(-1.0, min(1.0, float(n[2])))))
+    return axis_pitch_deg(float(n[2]))
 
 
 @dataclass(frozen=True, slots=True)

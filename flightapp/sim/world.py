@@ -66,9 +66,6 @@ class SimEndpoints:
     gcs_port: int
     mocap_target: tuple[str, int]
 
-    def app_urls(self, host: str = "127.0.0.1") -> tuple[str, str]:
-        return (f"udpin://{host}:{self.api_ports[0]}", f"udpin://{host}:{self.api_ports[1]}")
-
     def describe(self, vehicle_ids: tuple[str, str], flavours: tuple[str, str]) -> list[str]:
         out = []
         for i in (0, 1):

@@ -303,6 +303,10 @@ class ReferenceRates:
             and self.yaw_accel == 0.0
         )
 
+    def vertical(self) -> ReferenceRates:
+        """Only the vertical motion (p*' and p*'' along e3): no horizontal move, no turn."""
+        return ReferenceRates((0.0, 0.0, self.velocity[2]), (0.0, 0.0, self.acceleration[2]))
+
 
 ZERO_RATES = ReferenceRates()
 

@@ -17,9 +17,9 @@ Phases (all transitions logged by the runtime):
     DESCEND  each vehicle moves out and down to a landing spot beside its end of the bar
     LANDED   the runtime hands over to the autopilots' own landing and disarms
 
-ASCEND, PLAN and LOWER give the reference's velocity and acceleration with it (MotionCommand.
-reference_rates, fed forward by core.control.control_law_tracking); a STEP has none, and a held
-reference stands still.
+ASCEND and LOWER give the reference's velocity and acceleration with it (MotionCommand.
+reference_rates, fed forward by core.control.control_law_tracking), PLAN its vertical part only;
+a STEP has none, and a held reference stands still.
 
 HOLD freezes the profile's clock (the reference stays where it is); `request_land` goes to the safe
 way down from wherever the profile is. Pure: time and the estimate are arguments.
@@ -265,7 +265,11 @@ class MotionProfile:
             self._last_ref = ref
             if tp >= self.plan_end and not self.holding:
                 self._start_lower(t, "plan complete: lowering the bar")
-            plan_rates = ZERO_RATES if self.holding else self.plan.rates_at(tp)
+            # the plan's vertical motion only: a horizontal move or a turn needs the cables to tilt
+            # and the bar to swing, which the vehicles' references do not model; fed forward, the
+            # paper experiment's 0.5 m move overshot by 11.5 cm (0 with the paper's law) and its
+            # turn by 1.2 deg (0.25 deg), measured in lockstep SITL (docs/paper-corrections.md)
+            plan_rates = ZERO_RATES if self.holding else self.plan.rates_at(tp).vertical()
             return MotionCommand(ref, reference_rates=plan_rates)
         if ph is Phase.RELEASE:
             f = max(0.0, 1.0 - el / tm.release_s)

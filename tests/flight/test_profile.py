@@ -132,19 +132,24 @@ def test_ascent_gives_the_references_velocity_and_acceleration(paper_params: Sys
     assert p.command(t + 1.0, est).reference_rates.is_zero
 
 
-def test_plan_rates_come_from_the_plan(paper_params: SystemParams) -> None:
+def test_plan_rates_are_the_plans_vertical_motion(paper_params: SystemParams) -> None:
     est = _ground_estimate(paper_params)
     plan = ReferenceTrajectory(
         PLAN_START,
-        [PoseTarget(2.0, (0.9, -0.5, 0.4), math.pi / 2, Transition.MINJERK, 3.0)],
+        [PoseTarget(2.0, (0.9, -0.5, 0.7), 0.0, Transition.MINJERK, 3.0)],  # up, sideways, a turn
     )
     p = MotionProfile(paper_params, plan, plan_end=10.0, timing=ProfileTiming())
     p.begin_takeoff(0.0, est)
     t = _in_phase(p, est, Phase.PLAN)
     for dt in (0.5, 3.0, 4.5, 6.0):
         c = p.command(t + dt, est)
-        assert c.reference_rates == plan.rates_at(p.plan_time(t + dt) or 0.0)
-    assert not p.command(t + 3.0, est).reference_rates.is_zero
+        full = plan.rates_at(p.plan_time(t + dt) or 0.0)
+        assert c.reference_rates == full.vertical()
+    moving = p.command(t + 3.0, est).reference_rates
+    assert moving.velocity[2] != 0.0  # the climb is fed forward ...
+    assert moving.velocity[:2] == (0.0, 0.0)  # ... the sideways move and the turn are not
+    assert moving.yaw_rate == 0.0
+    assert not plan.rates_at(p.plan_time(t + 3.0) or 0.0).vertical().is_zero
 
 
 def _lifted_estimate(params: SystemParams, rise: float):  # type: ignore[no-untyped-def]

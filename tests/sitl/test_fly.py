@@ -12,6 +12,7 @@ import pytest
 
 from flightapp.config import load_mission
 from flightapp.core.control import xi_star
+from flightapp.report.step_metrics import read_trace, step_metrics, transitions_of
 from tests.sitl.flights import MISSIONS, TrackingFigures, fly_sitl, plan_trace, tracking_figures
 
 pytestmark = pytest.mark.sitl
@@ -59,6 +60,16 @@ def test_paper_experiment_settles_after_each_transition_and_each_push(tmp_path: 
     # the pushes did move the bar (the test would not notice a missing disturbance otherwise)
     assert tr.pos_err[tr.window(100.0, 104.0)].max() > 0.01
     assert tr.pos_err[tr.window(110.0, 114.0)].max() > 0.01
+    # the plan's horizontal moves and its turn do not overshoot (the plan feeds forward only its
+    # vertical motion: fed forward whole, the 0.5 m move overshot by 11.5 cm, the turn by 1.2 deg)
+    m = load_mission(MISSIONS / "paper_experiment.yaml", BOTH_PYMAVLINK)
+    trace = read_trace(Path(s.log or ""))
+    for step in transitions_of(m):
+        if step.label.startswith("push"):
+            continue
+        got = step_metrics(trace, step)
+        assert got.overshoot_m < 0.005, got
+        assert got.overshoot_deg < 0.5, got
 
 
 @pytest.mark.timeout(300)

@@ -446,24 +446,34 @@ class World:
         return _rot_from_dir_yaw(rx, ry, rz, x[_VEH_YAW[i]])
 
     def vehicle_truth(self, i: int) -> VehicleTruth:
+        """The vehicle's true state. Scalar math: the mock autopilots ask for it several hundred
+        times per simulated second (numpy on 3-vectors cost ~300 us a call, a tenth of a lockstep
+        flight)."""
         x = self._x
-        R = self.vehicle_attitude(i)
-        # Body rate: w = r x rdot + s r, s the spin about r from the yaw rate (see docs/sim.md).
-        r = R[:, 2]
-        rdot = np.array(self._rdot[i])
-        yb = R[:, 1]
+        rx, ry, rz = x[_VEH_R[i]]
         yaw = x[_VEH_YAW[i]]
-        h = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        hdot = self._yawdot[i] * np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-        wn = float(np.linalg.norm(np.cross(r, h)))
-        s = (float(hdot @ yb) - float(r @ h) * float(rdot @ yb)) / wn if wn > 1e-9 else 0.0
-        w_world = np.cross(r, rdot) + s * r
+        R = _rot_from_dir_yaw(rx, ry, rz, yaw)
+        # Body rate: w = r x rdot + s r, s the spin about r from the yaw rate (see docs/sim.md).
+        rdx, rdy, rdz = self._rdot[i]
+        ybx, yby, ybz = float(R[0, 1]), float(R[1, 1]), float(R[2, 1])
+        c, sn = math.cos(yaw), math.sin(yaw)  # h = (c, sn, 0)
+        ydot = self._yawdot[i]
+        hdx, hdy = -ydot * sn, ydot * c
+        # |r x h|
+        cx, cy, cz = -rz * sn, rz * c, rx * sn - ry * c
+        wn = math.sqrt(cx * cx + cy * cy + cz * cz)
+        r_h = rx * c + ry * sn
+        rdot_yb = rdx * ybx + rdy * yby + rdz * ybz
+        s = ((hdx * ybx + hdy * yby) - r_h * rdot_yb) / wn if wn > 1e-9 else 0.0
+        wx = ry * rdz - rz * rdy + s * rx
+        wy = rz * rdx - rx * rdz + s * ry
+        wz = rx * rdy - ry * rdx + s * rz
         return VehicleTruth(
             t=self.t,
             position=np.array(x[_VEH_P[i]]),
             velocity=np.array(x[_VEH_V[i]]),
             attitude=R,
-            angular_rate_body=R.T @ w_world,
+            angular_rate_body=R.T @ np.array((wx, wy, wz)),
             on_ground=self.vehicle_on_ground(i),
             thrust_n=x[_VEH_F[i]],
         )

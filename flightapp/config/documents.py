@@ -9,6 +9,7 @@ from typing import Any, Literal
 from pydantic import Field, ValidationInfo, field_validator
 
 from flightapp.config.bar import BarConfig
+from flightapp.config.crosscheck import link_conflicts
 from flightapp.config.fields import Loc, NonEmptyText, Positive, Strict, Text, fmt, raise_issues
 from flightapp.config.gains import GainsConfig, MHat, SaturationsConfig
 from flightapp.config.mocap import MocapConfig, default_mocap
@@ -79,14 +80,7 @@ class SystemConfig(Strict):
                             f"{fmt(hover)} N (vehicle plus its share of the bar)",
                         )
                     )
-        a, b = vs[0].link, vs[1].link
-        if a.url == b.url and a.system_id == b.system_id:
-            issues.append(
-                (
-                    (1, "link", "system_id"),
-                    f"both vehicles are system {a.system_id} on {a.url!r}: give them distinct system ids",
-                )
-            )
+        issues += link_conflicts(vs)  # system ids, ports, MAVSDK's URL grammar
         raise_issues(issues)
         return vs
 

@@ -211,7 +211,7 @@ BAD_CASES: list[tuple[str, Callable[[Doc], None], str, str]] = [
     ("url for the wrong backend", _set(["vehicles", 0, "link", "url"], "udpin:0.0.0.0:14540"),
      "vehicles[0].link.url", "MAVSDK"),
     ("same system on one link", lambda d: d["vehicles"][1].update(link=dict(d["vehicles"][0]["link"])),
-     "vehicles[1].link.system_id", "distinct"),
+     "vehicles[1].link.system_id", "own system id"),
     ("weak thrust", _set(["vehicles", 1, "thrust", "max_thrust_n"], 30.0),
      "vehicles[1].thrust.max_thrust_n", "hover thrust"),
     ("thrust curve", _set(["vehicles", 1, "thrust", "curve"], 1.5), "vehicles[1].thrust.curve", "less than or equal"),

@@ -50,6 +50,19 @@ def load_mission_arg(args: argparse.Namespace, with_gains: bool = True) -> Any:
     return mission
 
 
+def launchable(mission: Any, *, sim: bool, auto_ports: bool, flight: bool = True) -> bool:
+    """False after printing every reason `fly` refuses the mission before anything connects
+    (runtime.launch.launch_issues: ports, the SITL layout, the certificate); the caller exits 2.
+    flight: False for `flightapp sim` (the world alone: no link of ours to probe, no controller)."""
+    from flightapp.config import ConfigError
+    from flightapp.runtime.launch import launch_issues
+
+    issues = launch_issues(mission, sim=sim, auto_ports=auto_ports, probe=flight, certify=flight)
+    if issues:
+        print_config_error(ConfigError(issues))
+    return not issues
+
+
 def existing_log(path: str) -> Any:
     """The flight log's Path, or None after saying it does not exist."""
     from pathlib import Path

@@ -11,6 +11,7 @@ from flightapp.cli.common import (
     EXIT_INVALID,
     EXIT_OK,
     add_mission_arguments,
+    launchable,
     load_mission_arg,
 )
 
@@ -96,6 +97,8 @@ def _run_fly(args: argparse.Namespace) -> int:
         return EXIT_INVALID
     if mission.plan is None:
         print(f"flightapp: {mission.path}: the mission has no plan to fly", file=sys.stderr)
+        return EXIT_INVALID
+    if not launchable(mission, sim=args.sim, auto_ports=args.auto_ports):
         return EXIT_INVALID
     from flightapp.runtime.app import RuntimeOptions
     from flightapp.runtime.ipc import default_socket_path
@@ -194,7 +197,7 @@ def _run_sim(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     mission = load_mission_arg(args)
-    if mission is None:
+    if mission is None or not launchable(mission, sim=True, auto_ports=False, flight=False):
         return EXIT_INVALID
     simc = mission.config.sim
     speed = args.speed if args.speed is not None else simc.speed

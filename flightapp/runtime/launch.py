@@ -10,17 +10,20 @@ import contextlib
 import logging
 import os
 import signal
+import socket
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from flightapp.clock import Clock, WallClock
+from flightapp.config.errors import ConfigIssue
 from flightapp.config.loader import Mission
 from flightapp.flight.profile import Phase, ProfileTiming
 from flightapp.links.base import Backend, LinkSettings, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter, TlogWriter
 from flightapp.mavlink.modes import Flavour
 from flightapp.mavlink.udp import free_udp_port
+from flightapp.mavlink.url import UdpUrl, parse_udp_url
 from flightapp.mocap.adapters import MocapSource
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
 from flightapp.runtime.events import FlightSummary
@@ -31,6 +34,7 @@ log = logging.getLogger(__name__)
 
 
 SETTLE_S = 30.0  # SITL: how long the world may take to come to rest after the app's end [s]
+SIM_GCS_PORT = 14550  # SITL without --auto-ports: where the world's autopilots send their GCS stream
 
 
 class LaunchError(Exception):
@@ -109,6 +113,116 @@ def link_settings(
             )
         )
     return out[0], out[1]
+
+
+# ------------------------------------------------------------- refused before anything connects
+
+
+def launch_issues(
+    mission: Mission, *, sim: bool, auto_ports: bool, probe: bool = True, certify: bool = True
+) -> list[ConfigIssue]:
+    """What refuses `fly` beyond the document's own checks, found before any link, socket of the
+    flight or SITL world opens (docs/config.md, "Refused before anything connects"): the SITL
+    world's ports against the mission's, the listen ports bound by another process and udpout
+    hosts that do not resolve (`probe`: these look at this machine), and the stability
+    certificate (`certify`; `flightapp sim` flies no controller). Each issue names the file, the field and the reason."""
+    from flightapp.config.certificate import certificate_issues
+
+    file = os.path.normpath(str(mission.config_path or mission.path))
+    issues: list[ConfigIssue] = []
+    listens: list[tuple[int, UdpUrl]] = []  # (vehicle index, where its link binds)
+    for i, v in enumerate(mission.config.vehicles):
+        at = f"vehicles[{i}].link.url"
+        try:
+            url = parse_udp_url(v.link.url)
+        except ValueError:
+            if sim and not auto_ports:
+                issues.append(
+                    ConfigIssue(
+                        file,
+                        at,
+                        f"--sim: the SITL world's autopilot sends to the UDP port this vehicle's "
+                        f"link listens on, and {v.link.url!r} is not UDP: give udpin://127.0.0.1:PORT "
+                        "or add --auto-ports",
+                    )
+                )
+            continue  # tcp / serial: no UDP port to check
+        if sim and not auto_ports:  # the link listens on loopback at the URL's port
+            listens.append((i, UdpUrl("in", "127.0.0.1", url.port)))
+        elif not sim:
+            if url.mode == "in":
+                listens.append((i, url))
+            elif probe and (why := _resolve_reason(url.host)):
+                issues.append(ConfigIssue(file, at, why))
+    if sim and not auto_ports:
+        issues += _sim_port_clashes(mission, file, listens)
+    if probe and not issues:
+        for i, url in listens:
+            if why := _bind_reason(url):
+                issues.append(ConfigIssue(file, f"vehicles[{i}].link.url", why))
+    return issues + (certificate_issues(mission) if certify else [])
+
+
+def _sim_port_clashes(
+    mission: Mission, file: str, listens: list[tuple[int, UdpUrl]]
+) -> list[ConfigIssue]:
+    """--sim without --auto-ports: the world sends each autopilot's API stream to the mission's
+    port, every autopilot's GCS stream to SIM_GCS_PORT, and the SITL mocap to its receiver."""
+    from flightapp.mocap.adapters import SITL_PORT
+
+    mcfg = mission.config.mocap
+    taken = {SIM_GCS_PORT: "the SITL world's ground-station port (both autopilots send there)"}
+    if mcfg.system == "sim":
+        mport = mcfg.port if "port" in mcfg.model_fields_set else SITL_PORT
+        taken[mport] = "the SITL mocap receiver's port (mocap.port)"
+    out = []
+    for i, url in listens:
+        if url.port in taken:
+            why = taken[url.port]
+        elif i == 1 and (0, url) in listens:
+            why = "vehicles[0]'s port: with --sim both links listen on 127.0.0.1"
+        else:
+            continue
+        out.append(
+            ConfigIssue(
+                file, f"vehicles[{i}].link.url", f"--sim: udp port {url.port} is {why}; "
+                "choose another port or add --auto-ports"
+            )
+        )
+    return out
+
+
+def _bind_reason(url: UdpUrl) -> str | None:
+    """Why the link could not bind `url` now (None: it can): a test bind, at once released. What
+    it checks is a fact of this machine, not of any process: whether the kernel lets a UDP socket
+    take HOST:PORT (another socket holding it, with or without SO_REUSEADDR, refuses it)."""
+    import errno
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.setblocking(False)
+        try:
+            s.bind((url.host, url.port))
+        except socket.gaierror as exc:
+            return f"cannot resolve {url.host!r} to bind it ({exc.strerror})"
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                return (
+                    f"udp {url.host}:{url.port} is already bound on this machine (a test bind at "
+                    f"load failed with EADDRINUSE; `ss -uapn 'sport = :{url.port}'` shows who holds it)"
+                )
+            if exc.errno == errno.EADDRNOTAVAIL:
+                return f"{url.host} is not an address of this machine (a test bind failed: EADDRNOTAVAIL)"
+            return f"cannot bind udp {url.host}:{url.port} ({exc.strerror or exc})"
+    return None
+
+
+def _resolve_reason(host: str) -> str | None:
+    """Why a udpout host cannot be sent to (None: it resolves to an IPv4 address)."""
+    try:
+        socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror as exc:
+        return f"host {host!r} does not resolve to an IPv4 address ({exc.strerror})"
+    return None
 
 
 def make_link(settings: LinkSettings, clock: Clock, tlog: TlogWriter | None) -> VehicleLink:
@@ -191,7 +305,7 @@ async def fly(
             api_ports = (free_udp_port(), free_udp_port())
         else:
             api_ports = mission_api_ports(mission)
-        gcs_port = free_udp_port() if opts.auto_ports else 14550
+        gcs_port = free_udp_port() if opts.auto_ports else SIM_GCS_PORT
         world = SimWorld(
             mission,
             clock,

@@ -46,31 +46,33 @@ def _bound(host: str) -> socket.socket:
     return s
 
 
+@pytest.mark.parametrize(
+    ("held_on", "vehicle", "url_host", "extra", "probed"),
+    [
+        ("127.0.0.1", 1, "127.0.0.1", (), "127.0.0.1"),
+        # with --sim the link listens on 127.0.0.1: a socket on 0.0.0.0 holds that port too
+        ("0.0.0.0", 0, "0.0.0.0", ("--sim", "--yes"), "127.0.0.1"),
+    ],
+)
 def test_a_listen_port_bound_by_another_socket_is_refused(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_flight: list[Any]
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    no_flight: list[Any],
+    held_on: str,
+    vehicle: int,
+    url_host: str,
+    extra: tuple[str, ...],
+    probed: str,
 ) -> None:
     doc = inline_mission_doc()
-    with _bound("127.0.0.1") as other:
+    with _bound(held_on) as other:
         port = other.getsockname()[1]
-        doc["vehicles"][1]["link"]["url"] = f"udpin://127.0.0.1:{port}"
+        doc["vehicles"][vehicle]["link"]["url"] = f"udpin://{url_host}:{port}"
         path = write(tmp_path, doc)
-        rc, err = _fly(capsys, path)
+        rc, err = _fly(capsys, path, *extra)
     assert rc == 2
-    assert f"{path}: vehicles[1].link.url: udp 127.0.0.1:{port} is already bound" in err
+    assert f"{path}: vehicles[{vehicle}].link.url: udp {probed}:{port} is already bound" in err
     assert "EADDRINUSE" in err
-
-
-def test_with_sim_a_port_bound_on_every_address_is_refused(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], no_flight: list[Any]
-) -> None:
-    # with --sim the link listens on 127.0.0.1: a socket on 0.0.0.0 holds that port too
-    doc = inline_mission_doc()
-    with _bound("0.0.0.0") as other:
-        port = other.getsockname()[1]
-        doc["vehicles"][0]["link"]["url"] = f"udpin://0.0.0.0:{port}"
-        rc, err = _fly(capsys, write(tmp_path, doc), "--sim", "--yes")
-    assert rc == 2
-    assert f"vehicles[0].link.url: udp 127.0.0.1:{port} is already bound" in err
 
 
 def test_a_free_port_passes_the_probe_and_is_released() -> None:

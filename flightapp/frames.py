@@ -68,33 +68,34 @@ def quat_to_rot(q: FloatArray | Sequence[float]) -> FloatArray:
     )
 
 
-def rot_to_quat(R: FloatArray) -> FloatArray:
-    """Rotation matrix -> (w, x, y, z) with w >= 0 (Shepperd's method, numerically robust)."""
-    m = np.asarray(R, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
+def matrix_to_quat(m: Sequence[Sequence[float]] | FloatArray) -> tuple[float, float, float, float]:
+    """Rotation matrix (nested sequences or a 3x3 array) -> unit quaternion (w, x, y, z), w >= 0
+    (Shepperd's method, numerically robust). Scalar math: the mocap adapters run it per body and
+    frame without numpy."""
+    tr = m[0][0] + m[1][1] + m[2][2]
     if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        q = np.array(
-            [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-        )
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        q = np.array(
-            [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-        )
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        q = np.array(
-            [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-        )
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = (0.25 * s, (m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s)
+    elif m[0][0] > m[1][1] and m[0][0] > m[2][2]:
+        s = 2.0 * math.sqrt(1.0 + m[0][0] - m[1][1] - m[2][2])
+        q = ((m[2][1] - m[1][2]) / s, 0.25 * s, (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s)
+    elif m[1][1] > m[2][2]:
+        s = 2.0 * math.sqrt(1.0 + m[1][1] - m[0][0] - m[2][2])
+        q = ((m[0][2] - m[2][0]) / s, (m[0][1] + m[1][0]) / s, 0.25 * s, (m[1][2] + m[2][1]) / s)
     else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        q = np.array(
-            [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-        )
-    q = q / np.linalg.norm(q)
-    out: FloatArray = q if q[0] >= 0 else -q
-    return out
+        s = 2.0 * math.sqrt(1.0 + m[2][2] - m[0][0] - m[1][1])
+        q = ((m[1][0] - m[0][1]) / s, (m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, 0.25 * s)
+    w, x, y, z = (float(c) for c in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    return (w, x, y, z)
+
+
+def rot_to_quat(R: FloatArray) -> FloatArray:
+    """Rotation matrix -> (w, x, y, z) as an array, w >= 0 (`matrix_to_quat`)."""
+    return np.array(matrix_to_quat(R))
 
 
 def thrust_dir_yaw_to_rot(r: FloatArray, yaw: float) -> FloatArray:

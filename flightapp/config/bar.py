@@ -89,4 +89,3 @@ class BarConfig(Strict):
         return rod * self.length**2 / 12.0 + sum(
             pm.mass * pm.position**2 for pm in geo.point_masses
         )
-

@@ -46,4 +46,3 @@ class Strict(BaseModel):
 
 def fmt(x: float) -> str:
     return f"{x:.6g}"
-

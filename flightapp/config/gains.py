@@ -102,4 +102,3 @@ def _m_hat(value: Any) -> float | str:
 
 
 MHat = Annotated[float | Literal["known", "unknown"], PlainValidator(_m_hat)]
-

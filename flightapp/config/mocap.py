@@ -110,7 +110,6 @@ class MocapConfig(Strict):
         return self
 
 
-
 def default_mocap() -> MocapConfig:
     """What an omitted `mocap:` section stands for: the SITL wire format (`system: sim`) on UDP 5005
     at 100 Hz, the bodies named `bar` and after the vehicle ids."""

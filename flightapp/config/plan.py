@@ -152,4 +152,3 @@ def _timeline_issues(steps: list[PlanStep]) -> list[tuple[Loc, str]]:
                 )
             )
     return issues
-

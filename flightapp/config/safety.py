@@ -19,7 +19,9 @@ class Geofence(Strict):
     def _ordered(self) -> Geofence:
         bad = [a for a, lo, hi in zip("xyz", self.min, self.max, strict=True) if not lo < hi]
         if bad:
-            raise_issues([(("max",), f"max must exceed min on every axis (not on {', '.join(bad)})")])
+            raise_issues(
+                [(("max",), f"max must exceed min on every axis (not on {', '.join(bad)})")]
+            )
         return self
 
     def contains(self, p: tuple[float, float, float]) -> bool:
@@ -102,4 +104,3 @@ class SafetyConfig(Strict):
                 ]
             )
         return self
-

@@ -114,4 +114,3 @@ class SimConfig(Strict):
         default_factory=dict,
         description="vehicle id -> its mock autopilot's battery capacity [mAh] (default 5000)",
     )
-

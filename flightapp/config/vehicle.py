@@ -58,7 +58,9 @@ class AutopilotLink(Strict):
     @model_validator(mode="after")
     def _signing(self) -> AutopilotLink:
         if self.signing_key_file is not None and self.signing_key_env is not None:
-            raise_issues([(("signing_key_file",), "give signing_key_file or signing_key_env, not both")])
+            raise_issues(
+                [(("signing_key_file",), "give signing_key_file or signing_key_env, not both")]
+            )
         if self.backend == "mavsdk" and (self.signing_key_file or self.signing_key_env):
             field = "signing_key_file" if self.signing_key_file else "signing_key_env"
             raise_issues(
@@ -128,4 +130,3 @@ def off_bar_reason(d: float, length: float) -> str | None:
     if abs(d) > length / 2 + 1e-12:
         return f"{fmt(d)} m is off the bar (|d| <= bar.length/2 = {fmt(length / 2)} m)"
     return None
-

@@ -129,7 +129,9 @@ class Evaluation:
     peak_saturation_ratio: float  # max over saturated channels of peak |argument| / level (0: none)
     overshoot_m: float  # largest overshoot past a plan move's target after its transition [m]
     overshoot_deg: float  # the same for the heading after a turn [deg]
-    settling_s: tuple[float, ...]  # per plan move, to SETTLE_BAND_M and _DEG after the transition [s]
+    settling_s: tuple[
+        float, ...
+    ]  # per plan move, to SETTLE_BAND_M and _DEG after the transition [s]
     violation: float
     objective: float
 

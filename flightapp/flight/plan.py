@@ -45,7 +45,9 @@ class TimedStep:
     kind: StepKind
     start: float  # [s] from the plan's start
     end: float | None  # None: open-ended (last step)
-    target: Position  # bar position reference p* [m] in force during the step (after its transition)
+    target: (
+        Position  # bar position reference p* [m] in force during the step (after its transition)
+    )
     yaw_deg: float
     transition: TransitionKind
     transition_time: float  # [s], 0 for step

@@ -84,7 +84,9 @@ def step_metrics(
         settle = float(t[last + 1] - t_end)
     d = np.asarray(tr.direction, dtype=float)
     over_m = float(max(0.0, float(np.max(ep @ d)))) if np.any(d) else 0.0
-    over_deg = float(max(0.0, math.degrees(float(np.max(tr.turn_sign * ey))))) if tr.turn_sign else 0.0
+    over_deg = (
+        float(max(0.0, math.degrees(float(np.max(tr.turn_sign * ey))))) if tr.turn_sign else 0.0
+    )
     return StepMetrics(tr.label, settle, over_m, over_deg, float(dist[-1]), float(deg[-1]))
 
 

@@ -276,6 +276,10 @@ class FlightRuntime:
 
     async def _sequencer_task(self) -> None:
         await self.sequencer.run()
+        if self.control_server is not None:
+            # the final snapshot (outcome, reason, last events, armed flags) reaches every
+            # observer before the TaskGroup closes the socket
+            await self.control_server.finish()
         raise FlightOver
 
     async def _operator_task(self) -> None:

@@ -91,6 +91,7 @@ class ControlLoop:
         self.latest: CycleResult | None = None  # the newest cycle's result
         self.frame: FrameSeen | None = None  # the newest frame taken
         self.latencies: deque[float] = deque(maxlen=250)
+        # the source's capture times of the recent frames (its frame rate: arrival times bunch)
         self.frame_times: deque[float] = deque(maxlen=101)
         # set after each frame handled: the vision task sends right after a cycle, never into one
         self.cycle_done = asyncio.Event()
@@ -132,7 +133,7 @@ class ControlLoop:
                 self.frame = FrameSeen(obs, verdicts)
                 if "reacquired" in verdicts:
                     self.on_reacquired(verdicts)
-                frame_times.append(t)
+                frame_times.append(obs.t_source)
                 result = None
                 if t - t_last >= 0.9 * period:
                     t_last = t

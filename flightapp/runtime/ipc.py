@@ -5,7 +5,10 @@ Protocol: JSON lines. The client's first line is ``{"hello": ROLE, "version": 1}
 command) or ``abort`` (send abort and leave). The server then streams ``{"snapshot": {...}}`` lines at
 `rate_hz` to monitors and operators, and answers each ``{"command": NAME}`` with ``{"ack": NAME,
 "accepted": bool, "why": str}``. A client that reads too slowly misses snapshots (never a growing
-buffer); abort always gets through.
+buffer); abort always gets through. When the flight is over (the safe end done), each client gets
+one last ``{"ended": {...}}`` line, the final snapshot (outcome, reason, final events, armed flags),
+before the server closes its connection: what an observer shows last is the flight's end, never
+the snapshot of 0.1 s before it.
 
 The socket lives in a directory only its owner can enter ($XDG_RUNTIME_DIR/flightapp, else
 /tmp/flightapp-UID, mode 0700), named after the mission and the process id.
@@ -91,6 +94,25 @@ class ControlServer:
         self._period = 1.0 / rate_hz
         self._server: asyncio.AbstractServer | None = None
         self.clients = 0
+        self._writers: set[asyncio.StreamWriter] = set()  # the clients that get snapshots
+        self._final: dict[str, Any] | None = None  # the "ended" message, once the flight is over
+
+    async def finish(self, within_s: float = 1.0) -> None:
+        """The flight is over: every client gets the final snapshot as {"ended": ...} and its
+        connection closed; waits at most `within_s` (on the loop's time) for them to take it.
+        A client that connects afterwards (the server is about to stop) gets it at once."""
+        self._final = {"ended": self._snapshot().as_json()}
+        writers = list(self._writers)
+        for w in writers:
+            # written at once (no await): close() below flushes it even if the drain times out
+            _write_now(w, self._final)
+        drains = [asyncio.ensure_future(_drained(w)) for w in writers]
+        if drains:
+            _, late = await asyncio.wait(drains, timeout=within_s)
+            for d in late:
+                d.cancel()
+        for w in writers:
+            w.close()
 
     async def serve(self) -> None:
         """Runs until cancelled; removes the socket file on the way out."""
@@ -118,6 +140,10 @@ class ControlServer:
             if role == "abort":
                 await _write(writer, self._command("abort", "ipc abort", readonly=False))
                 return
+            if self._final is not None:  # the flight is over: its end, then nothing more
+                await _write(writer, self._final)
+                return
+            self._writers.add(writer)
             pusher = asyncio.create_task(self._push(writer))
             try:
                 while (msg := await _read_json(reader)) is not None:
@@ -129,6 +155,7 @@ class ControlServer:
                         writer, self._command(name, f"ipc {role}", readonly=role == "monitor")
                     )
             finally:
+                self._writers.discard(writer)
                 pusher.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await pusher
@@ -159,7 +186,7 @@ class ControlServer:
         return {"ack": name, "accepted": ok, "why": "" if ok else "command queue full"}
 
     async def _push(self, writer: asyncio.StreamWriter) -> None:
-        while True:
+        while self._final is None:  # after the "ended" message, no older snapshot
             if writer.transport.get_write_buffer_size() < _SLOW_CLIENT_BYTES:
                 await _write(writer, {"snapshot": self._snapshot().as_json()}, drain=False)
             await self._clock.sleep(self._period)
@@ -179,9 +206,18 @@ async def _read_json(reader: asyncio.StreamReader) -> dict[str, Any] | None:
     return obj if isinstance(obj, dict) else {}
 
 
-async def _write(writer: asyncio.StreamWriter, obj: dict[str, Any], drain: bool = True) -> None:
+def _write_now(writer: asyncio.StreamWriter, obj: dict[str, Any]) -> None:
     writer.write((json.dumps(obj, allow_nan=False) + "\n").encode())
+
+
+async def _write(writer: asyncio.StreamWriter, obj: dict[str, Any], drain: bool = True) -> None:
+    _write_now(writer, obj)
     if drain:
+        await writer.drain()
+
+
+async def _drained(writer: asyncio.StreamWriter) -> None:
+    with contextlib.suppress(ConnectionError):
         await writer.drain()
 
 

@@ -9,7 +9,9 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from flightapp.core.control import bar_mass_from_xi
+from flightapp.flight.estimator import BodyEstimate, StateEstimate
 from flightapp.flight.profile import MotionProfile, Phase
+from flightapp.frames import axis_pitch_deg
 from flightapp.mocap.receiver import MocapSummary
 from flightapp.runtime.events import FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.sequencer import FlightState, SequencedVehicle, Sequencer
@@ -55,6 +57,61 @@ def bar_mass_estimate(rt: FlightRuntime) -> float | None:
     return 0.5 * (m[0] + m[1])
 
 
+MOCAP_STALE_S = 0.5  # a body's pose older than this is not shown as where it is
+
+
+def no_control(state: FlightState, aborted: bool) -> str:
+    """ "" while the control loop flies the profile (its fields are live); otherwise why they have
+    no live source (the dashboard says so instead of showing the last value)."""
+    if state.streams_profile:
+        return ""
+    if aborted:
+        return "no control after abort"
+    if state is FlightState.LANDING:
+        return "handed over: the autopilots land"
+    if state.over:
+        return "flight over"
+    return "not flying yet"
+
+
+def completed(sequencer: Sequencer, profile: MotionProfile) -> bool:
+    """The plan ran to its end and both landed (an early land is safe, not complete)."""
+    return (not sequencer.aborted) and profile.phase is Phase.LANDED and profile.plan_done
+
+
+def outcome(sequencer: Sequencer, profile: MotionProfile) -> tuple[str, str]:
+    """("", "") until the safe end is over; then COMPLETED | LANDED EARLY | ABORTED | NOT FLOWN
+    (aborted before anything armed: a preflight refusal, no autopilot) and why."""
+    if not sequencer.state.over:
+        return "", ""
+    if sequencer.aborted:
+        armed = any(st is FlightState.FLYING for _, st in sequencer.transitions)
+        return ("ABORTED" if armed else "NOT FLOWN"), sequencer.abort_reason or ""
+    if completed(sequencer, profile):
+        return "COMPLETED", "plan flown to its end; both landed"
+    return "LANDED EARLY", "landed before the plan's end (land requested)"
+
+
+def _live_pose(
+    est: StateEstimate | None, body: BodyEstimate | None, now: float
+) -> tuple[float, float, float] | None:
+    """A body's pose straight from the estimator (fed by every mocap frame, also when nothing is
+    sent): None when not seen or too old to be where it is now."""
+    if est is None or body is None or not body.seen or body.age + (now - est.t) > MOCAP_STALE_S:
+        return None
+    p = body.position
+    return (float(p[0]), float(p[1]), float(p[2]))
+
+
+def mocap_rate(source_times: Sequence[float]) -> float | None:
+    """Frames per second of the source's own capture clock over the recent window: the arrival
+    times bunch when the loop is busy (a 100 Hz stream then looked like 172 Hz)."""
+    if len(source_times) < 3:
+        return None
+    span = source_times[-1] - source_times[0]
+    return (len(source_times) - 1) / span if span > 0 else None
+
+
 def snapshot(rt: FlightRuntime) -> FlightSnapshot:
     now = rt.clock.now()
     res = rt.control.latest
@@ -63,15 +120,19 @@ def snapshot(rt: FlightRuntime) -> FlightSnapshot:
     seq, profile = rt.sequencer, rt.profile
     flying = seq.state.flying
     safety, reason = safety_state(rt)
-    plan_t = profile.plan_time(now)
-    step, nxt = profile.step_labels(plan_t)
+    why_not = no_control(seq.state, seq.aborted)
+    live = not why_not
+    plan_t = profile.plan_time(now) if live else None
+    step, nxt = profile.step_labels(plan_t) if live else ("", "")
     offsets = rt.control.yaw_offsets
-    # the cycle's own fields as its /control record shows them (and so a replay of the log)
-    view = _last_cycle_view(rt)
+    # the cycle's own fields as its /control record shows them (and so a replay of the log), while
+    # the loop computes them; once it no longer does, only what the mocap still measures
+    view = _last_cycle_view(rt) if live else None
     vs = []
     for i, v in enumerate(rt.vehicles):
         ls = v.link.status()
         cv = None if view is None else view.vehicles[i]
+        vest = None if est is None else est.vehicles[i]
         vs.append(
             VehicleSnapshot(
                 vehicle_id=v.vid,
@@ -85,52 +146,64 @@ def snapshot(rt: FlightRuntime) -> FlightSnapshot:
                 battery_pct=ls.battery_remaining,
                 battery_v=ls.battery_voltage,
                 mocap_age_s=None
-                if est is None or not est.vehicles[i].seen
-                else est.vehicles[i].age + (now - est.t),
-                position=None if cv is None else cv.position,
-                position_error_m=None if out is None else out.vehicle_errors[i],
+                if est is None or vest is None or not vest.seen
+                else vest.age + (now - est.t),
+                position=cv.position if cv is not None else _live_pose(est, vest, now),
+                position_error_m=None if out is None or not live else out.vehicle_errors[i],
                 thrust=None if cv is None else cv.thrust,
                 thrust_n=None if cv is None else cv.thrust_n,
                 thrust_saturated=cv is not None and cv.thrust_saturated,
                 tilt_deg=None if cv is None else cv.tilt_deg,
                 tilt_limited=cv is not None and cv.tilt_limited,
-                xi=rt.controller.xi[i] if cv is None or cv.xi is None else cv.xi,
+                xi=None
+                if not live
+                else (rt.controller.xi[i] if cv is None or cv.xi is None else cv.xi),
                 yaw_offset_deg=math.degrees(offsets[i]),
             )
         )
     ref = profile.reference
-    lat = sorted(rt.control.latencies)
-    ft = rt.control.frame_times
-    rate = (len(ft) - 1) / (ft[-1] - ft[0]) if len(ft) > 2 and ft[-1] > ft[0] else None
+    lat = sorted(rt.control.latencies) if live else []
+    bar_live = None if est is None else _live_pose(est, est.bar, now)
+    bar_yaw = bar_pitch = None
+    if view is not None:
+        bar_yaw, bar_pitch = view.bar_yaw_deg, view.bar_pitch_deg
+    elif est is not None and bar_live is not None:
+        nx, ny, nz = (float(c) for c in est.n)
+        bar_yaw, bar_pitch = math.degrees(math.atan2(ny, nx)), axis_pitch_deg(nz)
+    end, end_reason = outcome(seq, profile)
     return FlightSnapshot(
         t=now - rt.t0,
         mission=rt.mission.name,
         phase=profile.phase.value,
         plan_t=plan_t,
-        holding=profile.holding,
+        holding=profile.holding and live,
         safety_state=safety,
         safety_reason=reason,
         step=step,
         next_step=nxt,
-        bar_position=None if view is None else view.bar_position,
-        reference_position=ref.position if flying else None,
-        bar_yaw_deg=None if view is None else view.bar_yaw_deg,
-        reference_yaw_deg=math.degrees(ref.yaw) if flying else None,
-        bar_pitch_deg=None if view is None else view.bar_pitch_deg,
+        bar_position=view.bar_position if view is not None else bar_live,
+        reference_position=ref.position if flying and live else None,
+        bar_yaw_deg=bar_yaw,
+        reference_yaw_deg=math.degrees(ref.yaw) if flying and live else None,
+        bar_pitch_deg=bar_pitch,
         position_error_m=None if view is None else view.position_error_m,
         yaw_error_deg=None if view is None else view.yaw_error_deg,
         tensions_n=None if view is None else view.tensions_n,
         tension_limits_n=rt.tension_limits,
         bar_mass_config_kg=rt.params.m,
-        bar_mass_estimate_kg=bar_mass_estimate(rt),
+        bar_mass_estimate_kg=bar_mass_estimate(rt) if live else None,
         latency_ms_p50=None if not lat else 1e3 * lat[len(lat) // 2],
         latency_ms_max=None if not lat else 1e3 * lat[-1],
-        mocap_rate_hz=rate,
+        mocap_rate_hz=mocap_rate(rt.control.frame_times),
         vehicles=(vs[0], vs[1]),
         events=tuple((e.t, e.kind.value, e.text) for e in reversed(rt.events[-50:])),
         done=seq.state is FlightState.DONE,
         awaiting_confirmation=seq.awaiting_confirmation,
         armed_any=any(v.link.status().armed for v in rt.vehicles),
+        state=seq.state.value,
+        no_control=why_not,
+        outcome=end,
+        end_reason=end_reason,
     )
 
 
@@ -148,15 +221,14 @@ def summary(
     tmin = {ids[i]: (r.lo if math.isfinite(r.lo) else None) for i, r in enumerate(stats.tensions)}
     tmax = {ids[i]: (r.hi if math.isfinite(r.hi) else None) for i, r in enumerate(stats.tensions)}
     aborted = sequencer.aborted
-    # completed: the plan ran to its end and both landed (an early land is safe, not complete)
-    completed = (not aborted) and profile.phase is Phase.LANDED and profile.plan_done
+    done = completed(sequencer, profile)
     return FlightSummary(
-        completed=completed,
+        completed=done,
         aborted=aborted,
         abort_reason=sequencer.abort_reason
         or (
             None
-            if completed or profile.phase is not Phase.LANDED
+            if done or profile.phase is not Phase.LANDED
             else "landed before the plan's end (land requested)"
         ),
         duration_s=duration_s,

@@ -67,6 +67,15 @@ class FlightSnapshot:
     done: bool
     awaiting_confirmation: bool = False  # preflight passed; CONFIRM starts the flight
     armed_any: bool = False  # at least one vehicle armed (quitting the dashboard is refused)
+    state: str = ""  # the sequencer's state (runtime.sequencer.FlightState), "" in a replay
+    # "" while the control loop flies the profile; otherwise why the fields that only it computes
+    # (setpoint, errors, tensions, thrust, tilt, xi, plan clock, latency) have no live source:
+    # those are then None, never the last value (e.g. "no control after abort")
+    no_control: str = ""
+    # once the flight is over (the sequencer's safe end is done; the control socket's "ended"
+    # message carries this snapshot): COMPLETED | LANDED EARLY | ABORTED | NOT FLOWN, and why
+    outcome: str = ""
+    end_reason: str = ""
 
     def as_json(self) -> dict[str, Any]:
         from flightapp.log.flightlog import to_jsonable

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
+from rich.table import Table
 from rich.text import Text
 
 from flightapp.runtime.snapshot import FlightSnapshot
@@ -19,6 +21,15 @@ STATE_STYLE = {
     "HOLD": "bold white on blue",
     "LANDING": "bold black on dark_orange",
     "ABORT": "bold white on red",
+}
+
+# the flight's end, once the runtime has sent its final state (docs/dashboard.md)
+OUTCOME_STYLE = {
+    "COMPLETED": "bold black on green",
+    "LANDED EARLY": "bold black on dark_orange",
+    "ABORTED": "bold white on red",
+    "NOT FLOWN": "bold white on magenta",
+    "LINK LOST": "bold white on red",  # the socket closed without the final state
 }
 
 EVENT_STYLE = {
@@ -61,16 +72,21 @@ def clock(t: float | None) -> str:
 
 
 def sparkline(values: Sequence[float], width: int, lo: float | None = 0.0) -> str:
-    """The last `width` values as block characters, scaled from `lo` (None: the minimum) to the
-    maximum of what is shown."""
-    vals = [v for v in values[-width:] if math.isfinite(v)]
+    """The newest `width` values as block characters (newest on the right), scaled from `lo`
+    (None: the minimum) to the maximum of what is shown; a missing value is a gap (a space), so
+    that a pause in the data shows where it was."""
+    shown = list(values[-width:]) if width > 0 else []
+    vals = [v for v in shown if math.isfinite(v)]
     if not vals:
         return ""
     bottom = min(vals) if lo is None else lo
     top = max(vals)
     span = top - bottom
     out = []
-    for v in vals:
+    for v in shown:
+        if not math.isfinite(v):
+            out.append(" ")
+            continue
         k = 0 if span <= 0 else round((v - bottom) / span * (len(_BLOCKS) - 1))
         out.append(_BLOCKS[max(0, min(len(_BLOCKS) - 1, k))])
     return "".join(out)
@@ -98,22 +114,62 @@ def gauge(value: float | None, lo: float, hi: float, width: int = 24) -> Text:
     return t
 
 
-def safety_banner(state: str, reason: str, width: int = 22) -> Text:
-    """The safety state, three lines tall on its colour, and its reason beside it."""
-    style = STATE_STYLE.get(state, "bold reverse")
+def safety_banner(state: str, reason: str, width: int = 14, style: str | None = None) -> Table:
+    """The safety state (or the flight's outcome), three lines tall on its colour, and its reason
+    beside it, wrapped over those three lines (never cut below them)."""
+    style = style or STATE_STYLE.get(state, "bold reverse")
     pad = " " * width
-    t = Text()
-    t.append(pad + "\n", style=style)
-    t.append(state.center(width), style=style)
-    t.append("  " + (reason or ""), style="bold")
-    t.append("\n")
-    t.append(pad, style=style)
-    return t
+    block = Text(f"{pad}\n{state.center(width)}\n{pad}", style=style, no_wrap=True)
+    g = Table.grid(padding=(0, 1))
+    g.add_column(width=width, no_wrap=True)
+    g.add_column(ratio=1)
+    g.add_row(block, Text(reason or "", style="bold", overflow="ellipsis"))
+    return g
 
 
-def sketch(snap: FlightSnapshot, width: int = 34, height: int = 13) -> Text:
+@dataclass(frozen=True, slots=True)
+class View:
+    """What the top view shows: its centre [m] and the world width across it [m]."""
+
+    cx: float
+    cy: float
+    across: float
+
+
+_SPANS = (1.0, 2.0, 2.5, 4.0, 5.0, 8.0, 10.0, 16.0, 20.0, 40.0, 50.0, 100.0)
+
+
+def fit_view(
+    pts: Sequence[tuple[float, float]], width: int, height: int, prev: View | None = None
+) -> View:
+    """A view that holds `pts` with a margin: the previous one as long as they stay well inside it
+    (so that the sketch does not jitter with the mocap's noise while the bar is still), otherwise
+    one with a round width across (1, 2, 2.5, 4, 5 ... m) and its centre on a quarter-metre grid."""
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    if prev is not None:
+        half_x = 0.5 * prev.across * 0.9
+        half_y = half_x * (height - 1) / (width - 1) * 2.0
+        if all(abs(x - prev.cx) <= half_x for x in xs) and all(
+            abs(y - prev.cy) <= half_y for y in ys
+        ):
+            return prev
+    # a terminal cell is about twice as tall as wide: 1 row = 2 columns of the same length, so
+    # the view shows 2 (height - 1) / (width - 1) * across metres from bottom to top
+    aspect = (width - 1) / max(1, 2 * (height - 1))
+    need = max(max(xs) - min(xs), aspect * (max(ys) - min(ys)), 0.8) * 1.25
+    across = next((s for s in _SPANS if s >= need), need)
+    grid = 0.25 if across <= 10.0 else 2.5
+    cx = round(0.5 * (min(xs) + max(xs)) / grid) * grid
+    cy = round(0.5 * (min(ys) + max(ys)) / grid) * grid
+    return View(cx, cy, across)
+
+
+def sketch(
+    snap: FlightSnapshot, width: int = 34, height: int = 13, view: View | None = None
+) -> Text:
     """Top-down view (world x to the right, y up): the bar 'o===' along its heading, the setpoint
-    '+' with its heading as dots, vehicle 1 as '1' and vehicle 2 as '2'; the scale fits them all."""
+    '+' with its heading as dots, vehicle 1 as '1' and vehicle 2 as '2'; the scale fits them all
+    (`view`: the one fit_view chose; None: fitted here)."""
     pts: list[tuple[float, float]] = []
     bar = snap.bar_position
     ref = snap.reference_position
@@ -124,11 +180,9 @@ def sketch(snap: FlightSnapshot, width: int = 34, height: int = 13) -> Text:
     grid = [[" "] * width for _ in range(height)]
     if not pts:
         return Text("\n".join("".join(r) for r in grid) + "\n(no pose yet)", style="dim")
-    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
-    cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
-    # a terminal cell is about twice as tall as wide: 1 row = 2 columns of the same length
-    half_w = max(max(xs) - min(xs), 2.0 * (max(ys) - min(ys)), 1.0) * 0.5 * 1.25
-    scale = (width - 1) / (2.0 * half_w)  # columns per metre
+    v = view or fit_view(pts, width, height)
+    cx, cy = v.cx, v.cy
+    scale = (width - 1) / v.across  # columns per metre
 
     def cell(x: float, y: float) -> tuple[int, int] | None:
         c = round((x - cx) * scale + (width - 1) / 2)
@@ -173,5 +227,5 @@ def sketch(snap: FlightSnapshot, width: int = 34, height: int = 13) -> Text:
         for ch in r:
             t.append(ch, style=styles.get(ch, "green" if ch == "·" else ""))
         t.append("\n")
-    t.append(f"x → {1.0 * (width - 1) / scale:.1f} m across", style="dim")
+    t.append(f"x → {v.across:g} m across", style="dim")
     return t

@@ -3,6 +3,7 @@
 `SocketSource` is a client of the flight's control socket (flightapp.runtime.ipc): one connection,
 hello with the role (operator or monitor), snapshots streamed by the flight, commands answered by
 acks on the same connection (in order: the server answers one command at a time per client).
+The flight's last message is {"ended": snapshot}: its final state, then the socket closes.
 """
 
 from __future__ import annotations
@@ -80,6 +81,7 @@ class SocketSource:
             await writer.drain()
             self.connected = True
             status(f"connected to {self.path} as {self.role}")
+            ended = False
             while line := await reader.readline():
                 try:
                     msg = json.loads(line)
@@ -87,11 +89,18 @@ class SocketSource:
                     continue
                 if "snapshot" in msg:
                     sink(snapshot_from_json(msg["snapshot"]))
+                elif "ended" in msg:
+                    sink(snapshot_from_json(msg["ended"]))
+                    ended = True
                 elif ("ack" in msg or "error" in msg) and self._pending:
                     fut = self._pending.popleft()
                     if not fut.done():
                         fut.set_result(msg)
-            status("the flight closed the control socket")
+            status(
+                "the flight is over and closed its control socket; q closes the dashboard"
+                if ended
+                else "the flight closed the control socket without its final state"
+            )
         except (ConnectionError, asyncio.IncompleteReadError) as e:
             status(f"connection to the flight lost: {e}")
         finally:

@@ -76,6 +76,7 @@ def synthetic_snapshot(**changes: Any) -> FlightSnapshot:
         done=False,
         awaiting_confirmation=False,
         armed_any=True,
+        state="flying",
     )
     return dataclasses.replace(snap, **changes)
 

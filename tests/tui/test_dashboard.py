@@ -196,9 +196,9 @@ async def test_layout_shows_the_flight() -> None:
         "hover",
         "phase plan",
         "T+00:42.5",
-        "plan 00:12.2",
+        "plan  00:12.2",
         "step  goto (0, 0, 1) yaw 0 in 20 s",
-        "next  land",
+        "next land",
         "WARN",
         "tarot: tilt limited",
         "latency p50 1.8 ms  max 6.4 ms",
@@ -215,7 +215,7 @@ async def test_layout_shows_the_flight() -> None:
         "87 % 16.40 V",
         "+0.0123 m s",
         "plan: plan started",
-        "hold/resume",
+        " hold ",
     ):
         assert expected in text, expected
     # events newest first

@@ -12,7 +12,7 @@ from tests.tui.served import synthetic_snapshot
 def test_sparkline_scales_from_zero_to_the_maximum() -> None:
     assert R.sparkline([0.0, 1.0, 2.0, 4.0], 10) == "▁▃▅█"
     assert R.sparkline([1.0, 2.0, 3.0], 2) == "▆█"  # only the last `width` values
-    assert R.sparkline([math.nan, 3.0], 5) == "█"
+    assert R.sparkline([math.nan, 3.0], 5) == " █"  # a missing sample is a gap
     assert R.sparkline([], 5) == ""
     assert R.sparkline([0.0, 0.0], 5) == "▁▁"
 
@@ -58,15 +58,45 @@ def test_sketch_puts_the_bodies_where_they_are() -> None:
     assert "no pose yet" in R.sketch(empty).plain
 
 
-def test_safety_banner_is_three_lines_on_the_states_colour() -> None:
-    t = R.safety_banner("ABORT", "operator abort (from ipc operator)")
-    lines = t.plain.splitlines()
-    assert len(lines) == 3
+def _rendered(renderable: object, width: int) -> tuple[list[str], set[str]]:
+    """The lines of a Rich renderable at `width` columns, and the styles it drew with."""
+    from rich.console import Console
+
+    console = Console(width=width, record=True, color_system="truecolor")
+    segments = list(console.render(renderable))  # type: ignore[arg-type]
+    text = "".join(seg.text for seg in segments)
+    styles = {str(seg.style) for seg in segments if seg.style is not None}
+    return [ln.rstrip() for ln in text.splitlines()], styles
+
+
+def test_safety_banner_is_three_lines_on_the_states_colour_with_its_reason_wrapped() -> None:
+    reason = "operator abort (from ipc operator): both autopilots commanded to LAND"
+    lines, styles = _rendered(R.safety_banner("ABORT", reason), width=42)
+    assert len(lines) == 3  # the reason wraps beside the block, never below it
     assert lines[1].strip().startswith("ABORT")
-    assert "operator abort" in lines[1]
-    assert any(str(s.style) == R.STATE_STYLE["ABORT"] for s in t.spans)
-    assert R.STATE_STYLE["ABORT"].endswith("on red")
-    assert R.STATE_STYLE["OK"].endswith("on green")
+    words = " ".join(ln[15:].strip() for ln in lines)
+    assert words.split() == reason.split()
+    assert any(st.startswith("bold white on red") or "on red" in st for st in styles), styles
+
+
+def test_state_colours_are_the_ones_docs_dashboard_md_names() -> None:
+    """docs/dashboard.md lists each safety state's and outcome's colour: the code draws those."""
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "dashboard.md").read_text()
+    colour = {"green": "green", "yellow": "yellow", "blue": "blue", "orange": "dark_orange",
+              "red": "red", "magenta": "magenta"}  # fmt: skip
+    seen = 0
+    for table, names in ((R.STATE_STYLE, "states"), (R.OUTCOME_STYLE, "outcomes")):
+        line = next(ln for ln in doc.splitlines() if f"colour of the {names}:" in ln)
+        line = line.split(f"colour of the {names}:")[1].split(".")[0]
+        pairs = re.findall(r"([A-Z][A-Z ]*[A-Z]) (green|yellow|blue|orange|red|magenta)", line)
+        assert {name for name, _ in pairs} == set(table), (names, pairs)
+        for name, c in pairs:
+            assert table[name].endswith(f"on {colour[c]}"), (name, table[name], c)
+            seen += 1
+    assert seen == len(R.STATE_STYLE) + len(R.OUTCOME_STYLE)
 
 
 def test_numbers_and_clocks() -> None:

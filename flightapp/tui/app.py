@@ -56,6 +56,7 @@ class DashboardApp(App[int]):
     #sketch { width: 38; border: round $primary; height: auto; }
     #vehicles { height: auto; }
     .vehicle { width: 1fr; border: round $secondary; padding: 0 1; height: auto; }
+    #info, #notice, .vehicle, #status, #keys { text-wrap: nowrap; text-overflow: ellipsis; }
     #events { height: 1fr; min-height: 3; border: round $accent; padding: 0 1; }
     #status { height: 1; padding: 0 1; background: $boost; }
     #keys { height: 1; padding: 0 1; background: $panel; }
@@ -341,10 +342,11 @@ class DashboardApp(App[int]):
         t = Text(no_wrap=True, overflow="ellipsis")
         t.append("link ", style="bold")
         t.append(f"{v.backend or R.NONE} {v.flavour}".strip())
-        if not v.connected:
-            t.append("  DISCONNECTED", style="bold red")
-        t.append("  heartbeat ", style="bold")
-        t.append(R.age(v.heartbeat_age_s))
+        if v.connected:
+            t.append("  heartbeat ", style="bold")
+            t.append(R.age(v.heartbeat_age_s))
+        else:
+            t.append(f"  NO LINK {R.age(v.heartbeat_age_s)}", style="bold red")
         t.append("\nmode ", style="bold")
         t.append(f"{v.mode or R.NONE}{' (attitude)' if v.in_attitude_mode else ''}  ")
         t.append("ARMED" if v.armed else "disarmed", style="bold red" if v.armed else "")

@@ -18,6 +18,10 @@ from typing import Any, Protocol
 
 from flightapp.runtime.snapshot import FlightSnapshot, snapshot_from_json
 
+# what the status line says when the flight closed the socket, after its final state or without it
+ENDED_TEXT = "the flight is over and closed its control socket; q closes the dashboard"
+LOST_TEXT = "the flight closed the control socket without its final state"
+
 SnapshotSink = Callable[[FlightSnapshot], None]
 StatusSink = Callable[[str], None]
 
@@ -96,11 +100,7 @@ class SocketSource:
                     fut = self._pending.popleft()
                     if not fut.done():
                         fut.set_result(msg)
-            status(
-                "the flight is over and closed its control socket; q closes the dashboard"
-                if ended
-                else "the flight closed the control socket without its final state"
-            )
+            status(ENDED_TEXT if ended else LOST_TEXT)
         except (ConnectionError, asyncio.IncompleteReadError) as e:
             status(f"connection to the flight lost: {e}")
         finally:

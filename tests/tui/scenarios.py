@@ -13,7 +13,7 @@ from typing import Any
 
 from flightapp.runtime.snapshot import FlightSnapshot
 from flightapp.tui.source import ENDED_TEXT, LOST_TEXT, SnapshotSink, StatusSink
-from tests.tui.served import synthetic_snapshot, vehicle
+from tests.tui.served import synthetic_snapshot
 
 Event = tuple[float, str, str]
 START: tuple[Event, ...] = (

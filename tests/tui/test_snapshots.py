@@ -65,7 +65,8 @@ def test_the_end_is_on_screen_outcome_reason_final_event_and_armed_flags(
     """Not only the same as last time: what an operator must read at the end is there, whole."""
     text, app = asyncio.run(_screen(name, size))
     final = app.snapshot
-    assert final is not None and final.outcome
+    assert final is not None
+    assert final.outcome
     flat = " ".join(text.replace("│", " ").split())
     assert f"FLIGHT OVER: {final.outcome}" in flat
     # the reason, wrapped beside the banner: every word of it, in order
@@ -76,22 +77,27 @@ def test_the_end_is_on_screen_outcome_reason_final_event_and_armed_flags(
     assert ("STILL ARMED: " + ", ".join(armed) if armed else "both vehicles disarmed") in flat
     # after the end nothing is offered but quitting
     footer = text.rstrip("\n").splitlines()[-1]
-    assert " q " in footer and " a " not in footer and " h " not in footer
+    assert " q " in footer
+    assert " a " not in footer
+    assert " h " not in footer
 
 
 @pytest.mark.parametrize("name", ["operator-abort-landing", "link-lost-in-flight"])
 def test_after_an_abort_no_field_shows_a_last_value(name: str) -> None:
-    text, app = asyncio.run(_screen(name, MIN_SIZE))
+    text, _app = asyncio.run(_screen(name, MIN_SIZE))
     assert "no control after abort" in text
     for stale in ("7.6 N", "27.9 N", "plan  00:", "phase plan", "+0.0123"):
         assert stale not in text, stale
     assert "state aborting in flight" in text or "state ended" in text
     footer = text.rstrip("\n").splitlines()[-1]
-    assert " h " not in footer and " l " not in footer and " c " not in footer
+    assert " h " not in footer
+    assert " l " not in footer
+    assert " c " not in footer
 
 
 def test_below_the_minimum_size_it_says_so() -> None:
     text, _ = asyncio.run(_screen("operator-abort", (80, 24)))
     assert "smaller than the dashboard's minimum 100x30" in text
-    assert "ABORTED" in text and "operator abort (from ipc operator)" in text
+    assert "ABORTED" in text
+    assert "operator abort (from ipc operator)" in text
     assert "both vehicles disarmed" in text

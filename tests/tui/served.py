@@ -86,6 +86,7 @@ class ServedFlight:
     path: Path
     inbox: CommandInbox
     snap: FlightSnapshot
+    server: ControlServer | None = None
 
     def set(self, **changes: Any) -> None:
         self.snap = dataclasses.replace(self.snap, **changes)
@@ -102,6 +103,7 @@ async def served_flight(**changes: Any) -> AsyncIterator[ServedFlight]:
     path = Path(tempfile.mkdtemp(prefix="fa-tui-")) / "ctl.sock"
     flight = ServedFlight(path, CommandInbox(), synthetic_snapshot(**changes))
     server = ControlServer(path, lambda: flight.snap, flight.inbox, WallClock(), rate_hz=20.0)
+    flight.server = server
     task = asyncio.create_task(server.serve())
     for _ in range(200):
         if path.exists():

@@ -15,7 +15,13 @@ from flightapp.frames import axis_pitch_deg
 from flightapp.mocap.receiver import MocapSummary
 from flightapp.runtime.events import FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.sequencer import FlightState, SequencedVehicle, Sequencer
-from flightapp.runtime.snapshot import CycleView, FlightSnapshot, VehicleSnapshot, cycle_view
+from flightapp.runtime.snapshot import (
+    CycleView,
+    FlightSnapshot,
+    VehicleSnapshot,
+    cycle_view,
+    outcome_of,
+)
 
 if TYPE_CHECKING:
     from flightapp.runtime.app import FlightRuntime
@@ -84,12 +90,10 @@ def outcome(sequencer: Sequencer, profile: MotionProfile) -> tuple[str, str]:
     (aborted before anything armed: a preflight refusal, no autopilot) and why."""
     if not sequencer.state.over:
         return "", ""
-    if sequencer.aborted:
-        armed = any(st is FlightState.FLYING for _, st in sequencer.transitions)
-        return ("ABORTED" if armed else "NOT FLOWN"), sequencer.abort_reason or ""
-    if completed(sequencer, profile):
-        return "COMPLETED", "plan flown to its end; both landed"
-    return "LANDED EARLY", "landed before the plan's end (land requested)"
+    armed = any(st is FlightState.FLYING for _, st in sequencer.transitions)
+    return outcome_of(
+        completed(sequencer, profile), sequencer.aborted, armed, sequencer.abort_reason
+    )
 
 
 def _live_pose(

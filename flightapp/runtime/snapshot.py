@@ -84,6 +84,19 @@ class FlightSnapshot:
         return out
 
 
+def outcome_of(
+    completed: bool, aborted: bool, armed_ever: bool, reason: str | None
+) -> tuple[str, str]:
+    """A finished flight's outcome for FlightSnapshot.outcome and why (the live flight's and a
+    replayed log's): NOT FLOWN is an abort before anything armed (a preflight refusal, no
+    autopilot); an early land is safe, not complete."""
+    if aborted:
+        return ("ABORTED" if armed_ever else "NOT FLOWN"), reason or ""
+    if completed:
+        return "COMPLETED", "plan flown to its end; both landed"
+    return "LANDED EARLY", reason or "landed before the plan's end (land requested)"
+
+
 def snapshot_from_json(d: dict[str, Any]) -> FlightSnapshot:
     """Inverse of as_json (the monitor's side of the control socket)."""
 

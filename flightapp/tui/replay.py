@@ -25,7 +25,7 @@ from typing import Any
 
 from flightapp.log.flightlog import mission_name, read_log
 from flightapp.log.records import ControlRecord, EventRecord, FlightRecord, SummaryRecord
-from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot, cycle_view
+from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot, cycle_view, outcome_of
 from flightapp.tui.source import SnapshotSink, StatusSink
 
 _LANDING_PHASES = frozenset({"lower", "release", "descend", "landed"})
@@ -141,6 +141,11 @@ class ReplayLog:
             dt = self.times[i] - self.times[j]
             if dt > 0:
                 rate = (self.control[i].frame - self.control[j].frame) / dt
+        end = reason_end = ""
+        if self.summary is not None and t >= self.t_end:  # the log's end: the flight's outcome
+            sm = self.summary
+            armed_ever = any(text == "both vehicles armed" for _te, _k, text in evs)
+            end, reason_end = outcome_of(sm.completed, sm.aborted, armed_ever, sm.abort_reason)
         fl = self.flight
         vehicles = []
         for j in (0, 1):
@@ -198,6 +203,8 @@ class ReplayLog:
             done=t >= self.t_end,
             awaiting_confirmation=awaiting,
             armed_any=armed,
+            outcome=end,
+            end_reason=reason_end,
         )
 
 

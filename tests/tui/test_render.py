@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import pytest
+
 from flightapp.tui import render as R
 from tests.tui.served import synthetic_snapshot
 
@@ -106,3 +108,26 @@ def test_numbers_and_clocks() -> None:
     assert R.clock(125.25) == "02:05.2"
     assert R.age(0.0042) == "4 ms"
     assert R.age(2.5) == "2.5 s"
+
+
+def test_the_top_view_holds_still_while_the_bodies_only_jitter() -> None:
+    """Mocap noise of a few millimetres at rest: the same frame every time, so the sketch does not
+    jump; a real move out of the frame gets a new one, on a round scale."""
+    import random
+
+    rng = random.Random(3)
+    # centred half-way between two of the grid's centres: rounding alone would flip between them
+    base = [(0.125, 0.0), (1.325, 0.01), (-1.075, -0.01)]
+    noisy = [
+        [(x + rng.gauss(0, 0.003), y + rng.gauss(0, 0.003)) for x, y in base] for _ in range(200)
+    ]
+    assert len({R.fit_view(pts, 36, 5) for pts in noisy}) > 1  # without the held frame
+    views: set[R.View] = set()
+    for pts in noisy:
+        views.add(R.fit_view(pts, 36, 5, prev=next(iter(views)) if views else None))
+    assert len(views) == 1
+    (v,) = views
+    assert v.across in (4.0, 5.0)
+    moved = R.fit_view([(x + 3.0, y) for x, y in base], 36, 5, prev=v)
+    assert moved != v
+    assert moved.cx == pytest.approx(3.0, abs=0.25)

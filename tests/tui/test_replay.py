@@ -185,6 +185,9 @@ def test_replay_of_a_recorded_sitl_flight(sitl_log: Path) -> None:
     assert not log.snapshot_at(1.0).armed_any
     end = log.snapshot_at(log.t_end)
     assert end.done
+    # the log's /summary gives the replayed end the live flight's outcome
+    assert (end.outcome, end.end_reason) == ("COMPLETED", "plan flown to its end; both landed")
+    assert log.snapshot_at(log.t_end - 1.0).outcome == ""
     assert end.safety_state == "LANDING"
     assert not end.armed_any
 

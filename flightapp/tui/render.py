@@ -15,21 +15,24 @@ from flightapp.runtime.snapshot import FlightSnapshot
 
 NONE = "—"
 
+# The banner colours are 256-colour palette entries, not the terminal's 16 ANSI colours: Textual's
+# theme re-maps those (ANSI blue came out purple, 256-colour 135, in a 100x30 tmux); the names
+# below are what docs/dashboard.md says (green, yellow, blue, orange, red, magenta)
 STATE_STYLE = {
-    "OK": "bold black on green",
-    "WARN": "bold black on yellow",
-    "HOLD": "bold white on blue",
+    "OK": "bold black on green3",
+    "WARN": "bold black on gold1",
+    "HOLD": "bold white on dodger_blue2",
     "LANDING": "bold black on dark_orange",
-    "ABORT": "bold white on red",
+    "ABORT": "bold white on red3",
 }
 
 # the flight's end, once the runtime has sent its final state (docs/dashboard.md)
 OUTCOME_STYLE = {
-    "COMPLETED": "bold black on green",
+    "COMPLETED": "bold black on green3",
     "LANDED EARLY": "bold black on dark_orange",
-    "ABORTED": "bold white on red",
-    "NOT FLOWN": "bold white on magenta",
-    "LINK LOST": "bold white on red",  # the socket closed without the final state
+    "ABORTED": "bold white on red3",
+    "NOT FLOWN": "bold white on magenta3",
+    "LINK LOST": "bold white on red3",  # the socket closed without the final state
 }
 
 EVENT_STYLE = {

@@ -225,7 +225,7 @@ async def test_layout_shows_the_flight() -> None:
     assert row.index("2") < row.index("o") < row.rindex("1")
     # the safety state's colour: WARN is drawn on yellow
     assert "WARN" in svg
-    assert render.STATE_STYLE["WARN"].endswith("on yellow")
+    assert render.STATE_STYLE["WARN"].endswith("on gold1")
 
 
 @run_async

@@ -78,7 +78,7 @@ def test_safety_banner_is_three_lines_on_the_states_colour_with_its_reason_wrapp
     assert lines[1].strip().startswith("ABORT")
     words = " ".join(ln[15:].strip() for ln in lines)
     assert words.split() == reason.split()
-    assert any(st.startswith("bold white on red") or "on red" in st for st in styles), styles
+    assert any("on red3" in st for st in styles), styles
 
 
 def test_state_colours_are_the_ones_docs_dashboard_md_names() -> None:
@@ -87,8 +87,9 @@ def test_state_colours_are_the_ones_docs_dashboard_md_names() -> None:
     from pathlib import Path
 
     doc = (Path(__file__).parents[2] / "docs" / "dashboard.md").read_text()
-    colour = {"green": "green", "yellow": "yellow", "blue": "blue", "orange": "dark_orange",
-              "red": "red", "magenta": "magenta"}  # fmt: skip
+    # 256-colour entries: Textual's theme re-maps the 16 ANSI colours (its "blue" drew purple)
+    colour = {"green": "green3", "yellow": "gold1", "blue": "dodger_blue2",
+              "orange": "dark_orange", "red": "red3", "magenta": "magenta3"}  # fmt: skip
     seen = 0
     for table, names in ((R.STATE_STYLE, "states"), (R.OUTCOME_STYLE, "outcomes")):
         line = next(ln for ln in doc.splitlines() if f"colour of the {names}:" in ln)

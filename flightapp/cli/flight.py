@@ -363,9 +363,9 @@ def _run_monitor(args: argparse.Namespace) -> int:
         try:
             while line := await reader.readline():
                 msg = json.loads(line)
-                if "snapshot" not in msg:
+                snap = msg.get("snapshot") or msg.get("ended")  # ended: the final one
+                if snap is None:
                     continue
-                snap = msg["snapshot"]
                 if args.once:
                     print(json.dumps(snap))
                     return EXIT_OK
@@ -379,6 +379,9 @@ def _run_monitor(args: argparse.Namespace) -> int:
                     ),
                     flush=True,
                 )
+                if "ended" in msg:
+                    print(f"flight over: {snap['outcome']}: {snap['end_reason']}", flush=True)
+                    return EXIT_OK
                 if snap.get("done"):
                     return EXIT_OK
         finally:

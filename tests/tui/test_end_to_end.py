@@ -9,6 +9,8 @@ import math
 import tempfile
 from pathlib import Path
 
+import pytest
+
 from flightapp.config import load_mission
 from flightapp.flight.profile import ProfileTiming
 from flightapp.runtime.app import RuntimeOptions
@@ -130,3 +132,26 @@ def test_the_server_sends_the_final_snapshot_last_then_closes_also_to_a_late_cli
     assert "ended" in early[-1]
     assert early[-1]["ended"]["outcome"] == "COMPLETED"  # type: ignore[index]
     assert [list(m) for m in late] == [["ended"]]
+
+
+def test_the_plain_monitor_prints_the_flights_end_and_exits(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from flightapp.cli import main as cli_main
+    from tests.tui.served import served_flight
+
+    async def main() -> int:
+        async with served_flight() as flight:
+            mon = asyncio.ensure_future(
+                asyncio.to_thread(cli_main, ["monitor", "--plain", "--socket", str(flight.path)])
+            )
+            await asyncio.sleep(0.5)
+            flight.set(outcome="ABORTED", end_reason="operator abort (from ipc abort)")
+            assert flight.server is not None
+            await flight.server.finish()
+            return await asyncio.wait_for(mon, 10.0)
+
+    assert asyncio.run(main()) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-1] == "flight over: ABORTED: operator abort (from ipc abort)"
+    assert len(lines) >= 2  # the periodic lines before it

@@ -92,6 +92,7 @@ class DashboardApp(App[int]):
         self._dirty = True
         self._history: deque[tuple[float, float, float]] = deque(maxlen=HISTORY)
         self._view: R.View | None = None  # the top view's frame, kept while the bodies fit in it
+        self._said_in: str | None = None  # the flight's state when status_text was said
         if title:
             self.title = title
 
@@ -158,6 +159,9 @@ class DashboardApp(App[int]):
 
     def say(self, text: str) -> None:
         self.status_text = text
+        # the flight's state when it was said: an answer ("confirm: accepted") is not shown as
+        # news once the flight has moved on (aborted, ended)
+        self._said_in = None if self.snapshot is None else self.snapshot.state
         self._dirty = True
 
     def _refresh(self) -> None:
@@ -415,7 +419,11 @@ class DashboardApp(App[int]):
             return t
         if self.ended:
             t.append("[disconnected] ", style="bold red")
-        t.append(self.status_text)
+        s = self.snapshot
+        if s is not None and self._said_in is not None and s.state != self._said_in:
+            t.append(f"{self.status_text}  (while {self._said_in}; now {s.state})", style="dim")
+        else:
+            t.append(self.status_text)
         return t
 
     def _keys(self) -> list[tuple[str, str]]:

@@ -101,3 +101,27 @@ def test_below_the_minimum_size_it_says_so() -> None:
     assert "ABORTED" in text
     assert "operator abort (from ipc operator)" in text
     assert "both vehicles disarmed" in text
+
+
+def test_an_answer_is_not_shown_as_news_once_the_flight_has_moved_on() -> None:
+    """ "confirm: accepted" stayed on the status line through an abort; now it says when it was."""
+
+    async def main() -> tuple[str, str]:
+        snaps = SCENARIOS["operator-abort-landing"]()
+        src = ScriptedSource(snaps[:-1], "open")
+        app = DashboardApp(src)
+        async with app.run_test(size=MIN_SIZE) as pilot:
+            for _ in range(100):
+                if app.snapshot == snaps[-2]:
+                    break
+                await pilot.pause(0.02)
+            app.say("confirm: accepted")
+            await pilot.pause(0.2)
+            before = app._status().plain
+            app._on_snapshot(snaps[-1])  # the abort's first snapshot
+            await pilot.pause(0.2)
+            return before, app._status().plain
+
+    before, after = asyncio.run(main())
+    assert before == "confirm: accepted"
+    assert after == "confirm: accepted  (while flying; now aborting in flight)"

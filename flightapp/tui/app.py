@@ -378,7 +378,7 @@ class DashboardApp(App[int]):
         return t
 
     def _events(self, s: FlightSnapshot | None) -> Text:
-        t = Text(no_wrap=True, overflow="ellipsis")
+        t = Text()  # a long event (an abort's reason) wraps: read whole, never cut
         if s is None:
             return t
         for te, kind, text in s.events[:40]:

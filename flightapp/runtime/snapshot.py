@@ -67,12 +67,34 @@ class FlightSnapshot:
     done: bool
     awaiting_confirmation: bool = False  # preflight passed; CONFIRM starts the flight
     armed_any: bool = False  # at least one vehicle armed (quitting the dashboard is refused)
+    state: str = ""  # the sequencer's state (runtime.sequencer.FlightState), "" in a replay
+    # "" while the control loop flies the profile; otherwise why the fields that only it computes
+    # (setpoint, errors, tensions, thrust, tilt, xi, plan clock, latency) have no live source:
+    # those are then None, never the last value (e.g. "no control after abort")
+    no_control: str = ""
+    # once the flight is over (the sequencer's safe end is done; the control socket's "ended"
+    # message carries this snapshot): COMPLETED | LANDED EARLY | ABORTED | NOT FLOWN, and why
+    outcome: str = ""
+    end_reason: str = ""
 
     def as_json(self) -> dict[str, Any]:
         from flightapp.log.flightlog import to_jsonable
 
         out: dict[str, Any] = to_jsonable(self)
         return out
+
+
+def outcome_of(
+    completed: bool, aborted: bool, armed_ever: bool, reason: str | None
+) -> tuple[str, str]:
+    """A finished flight's outcome for FlightSnapshot.outcome and why (the live flight's and a
+    replayed log's): NOT FLOWN is an abort before anything armed (a preflight refusal, no
+    autopilot); an early land is safe, not complete."""
+    if aborted:
+        return ("ABORTED" if armed_ever else "NOT FLOWN"), reason or ""
+    if completed:
+        return "COMPLETED", "plan flown to its end; both landed"
+    return "LANDED EARLY", reason or "landed before the plan's end (land requested)"
 
 
 def snapshot_from_json(d: dict[str, Any]) -> FlightSnapshot:

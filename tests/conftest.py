@@ -3,12 +3,32 @@
 from __future__ import annotations
 
 import asyncio
+import os
+import shutil
+import tempfile
 from collections.abc import Callable
 
 import numpy as np
 import pytest
 
 from flightapp.core.params import SystemParams, VehicleParams
+
+_RUNTIME_DIR_KEY = pytest.StashKey[str]()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Each test process (each xdist worker too) gets its own XDG_RUNTIME_DIR: the control sockets
+    of its flights are the only ones `flightapp monitor` / `abort` find there, whatever else runs
+    on the machine, and no test leaves a socket in the user's real runtime directory."""
+    d = tempfile.mkdtemp(prefix="flightapp-tests-")
+    config.stash[_RUNTIME_DIR_KEY] = d
+    os.environ["XDG_RUNTIME_DIR"] = d
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    d = config.stash.get(_RUNTIME_DIR_KEY, None)
+    if d is not None:
+        shutil.rmtree(d, ignore_errors=True)
 
 
 def paper_system() -> SystemParams:

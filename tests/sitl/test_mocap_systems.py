@@ -35,14 +35,15 @@ SYSTEMS = [
     pytest.param("optitrack", "", "flightapp NatNetClient (multicast)", 8.0, id="optitrack"),
     pytest.param("vicon", ", axes: [x, -z, y]", "flightapp ViconTrackerDecoder", 8.0, id="vicon"),
     # libmotioncapture runs in a worker process on wall time: a moderate lockstep speed keeps the
-    # virtual delay of its frames (one pacing step) small
+    # virtual delay of its frames (one pacing step) small, and the test runs with the wall-clock
+    # tests (marker realtime), alone on the machine
     pytest.param(
         "motioncapture",
         ", backend: qualisys",
         "libmotioncapture qualisys",
         2.0,
         id="motioncapture-qualisys",
-        marks=NEEDS_MC,
+        marks=[NEEDS_MC, pytest.mark.realtime],
     ),
     pytest.param(
         "motioncapture",
@@ -50,7 +51,7 @@ SYSTEMS = [
         "libmotioncapture optitrack",
         2.0,
         id="motioncapture-optitrack",
-        marks=NEEDS_MC,
+        marks=[NEEDS_MC, pytest.mark.realtime],
     ),
 ]
 # The flightapp adapters run on the lockstep clock: their flight is the SITL wire format's to a

@@ -32,14 +32,16 @@ if TYPE_CHECKING:
     from flightapp.flight.cycle import CycleOutput, MotionCommand
     from flightapp.flight.estimator import StateEstimate
     from flightapp.flight.setpoints import AttitudeThrustSetpoint
+    from flightapp.links.base import AutopilotStatus
     from flightapp.mocap.receiver import MocapObservation
     from flightapp.runtime.events import FlightEvent, FlightSummary
 
 # v1: every channel under one open schema ({"type": "object"}); /mocap/gate a {body: {reason: n}}
 # map. v2: a JSON Schema per channel from these types; /mocap/gate a list of bodies; absent optional
-# parts of /control written as null instead of left out.
-SCHEMA_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+# parts of /control written as null instead of left out. v3: the /monitor channel (the flight's end
+# after the control stopped, until at rest) and the summary's `end`; a v2 log is a v3 log without them.
+SCHEMA_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 
 F: TypeAlias = float | None  # a measured float; None: it was NaN or inf when written
 V3: TypeAlias = tuple[F, F, F]
@@ -126,6 +128,32 @@ class ControlRecord(_Record, frozen=True, kw_only=True):
     plan_t: F = None  # time into the plan [s]
 
 
+class AutopilotState(_Record, frozen=True, kw_only=True):
+    """What one autopilot last reported: armed, its mode's name, MAV_LANDED_STATE (0 undefined,
+    1 on the ground, 2 in the air, 3 taking off, 4 landing) and its own position estimate (local
+    NED [m]; null before it sent one)."""
+
+    armed: bool
+    mode: str
+    landed_state: int
+    p_ned: V3 | None = None
+
+
+class MonitorRecord(_Record, frozen=True, kw_only=True):
+    """/monitor: one mocap frame after the control stopped commanding (an abort, or the hand-over
+    to the autopilots' LAND), until both vehicles are disarmed and at rest: what the bar and the
+    vehicles did while the autopilots flew (docs/flight-log.md)."""
+
+    t: float  # the frame's arrival on the flight's clock (absolute, as /control's t)
+    state: str  # the sequencer's state (flightapp.runtime.sequencer.FlightState value)
+    frame: int  # the mocap frame number
+    valid: bool  # the estimate was valid (all three bodies seen, none stale)
+    mocap: tuple[V3 | None, V3 | None, V3 | None]  # the frame's raw positions: bar, vehicles
+    bar: BarState
+    vehicles: tuple[VehicleState, VehicleState]
+    autopilots: tuple[AutopilotState, AutopilotState]
+
+
 class EventRecord(_Record, frozen=True, kw_only=True):
     """/event: a phase change, an operator command, a check result, a fault, a safe state."""
 
@@ -189,6 +217,16 @@ class MocapSummaryRecord(_Record, frozen=True, kw_only=True):
     restarts: int
 
 
+class EndRecord(_Record, frozen=True, kw_only=True):
+    """The summary's `end` (v3): how the flight ended, measured after the control stopped."""
+
+    at_rest: bool  # both disarmed, every body still for the dwell (False: the monitor timed out)
+    t_end: float  # when the monitor stopped [s since the start]
+    bar_p: V3 | None  # the bar's position then [m]
+    bar_err_m: F  # its distance from the last reference the controller held [m]
+    bar_touchdown_mps: F  # its downward speed at the touchdown [m/s] (null: never airborne)
+
+
 class SummaryRecord(_Record, frozen=True, kw_only=True):
     """/summary, once at the end: the flight summary (docs/runtime.md, "Summary"; without `sim`)."""
 
@@ -204,14 +242,19 @@ class SummaryRecord(_Record, frozen=True, kw_only=True):
     events: tuple[EventRecord, ...]
     log: str | None
     mocap: MocapSummaryRecord | None = None  # absent in logs written before it existed
+    end: EndRecord | None = None  # v3; None: before v3, or the flight never armed
 
     @property
     def vehicle_ids(self) -> tuple[str, ...]:
         return tuple(self.tension_min_N)
 
 
-Record: TypeAlias = ControlRecord | EventRecord | FlightRecord | GateRecord | SummaryRecord
-R = TypeVar("R", ControlRecord, EventRecord, FlightRecord, GateRecord, SummaryRecord)
+Record: TypeAlias = (
+    ControlRecord | EventRecord | FlightRecord | GateRecord | SummaryRecord | MonitorRecord
+)
+R = TypeVar(
+    "R", ControlRecord, EventRecord, FlightRecord, GateRecord, SummaryRecord, MonitorRecord
+)
 
 
 # -- builders from the runtime's types ------------------------------------------------------------
@@ -232,7 +275,6 @@ def control_record(
     plan_t: float | None = None,
 ) -> ControlRecord:
     """The /control record of one cycle (on the control loop, after the setpoints went out)."""
-    bar, vs = est.bar, est.vehicles
     ref = err = u = tensions = sat = None
     xi = cables = None
     if cmd is not None:
@@ -256,13 +298,8 @@ def control_record(
         phase=phase,
         frame=obs.frame_number,
         latency_s=latency,
-        bar=BarState(
-            p=_v3(bar.position), v=_v3(bar.velocity), n=_v3(est.n), w=_v3(est.omega), age=bar.age
-        ),
-        vehicles=(
-            VehicleState(p=_v3(vs[0].position), v=_v3(vs[0].velocity), r=_v3(vs[0].rotation[:, 2])),
-            VehicleState(p=_v3(vs[1].position), v=_v3(vs[1].velocity), r=_v3(vs[1].rotation[:, 2])),
-        ),
+        bar=_bar_state(est),
+        vehicles=_vehicle_states(est),
         setpoints=(_setpoint(sps[0]), _setpoint(sps[1])),
         ref=ref,
         u=u,
@@ -272,6 +309,52 @@ def control_record(
         err=err,
         saturation=sat,
         plan_t=plan_t,
+    )
+
+
+def _bar_state(est: StateEstimate) -> BarState:
+    bar = est.bar
+    return BarState(
+        p=_v3(bar.position), v=_v3(bar.velocity), n=_v3(est.n), w=_v3(est.omega), age=bar.age
+    )
+
+
+def _vehicle_states(est: StateEstimate) -> tuple[VehicleState, VehicleState]:
+    vs = est.vehicles
+    return (
+        VehicleState(p=_v3(vs[0].position), v=_v3(vs[0].velocity), r=_v3(vs[0].rotation[:, 2])),
+        VehicleState(p=_v3(vs[1].position), v=_v3(vs[1].velocity), r=_v3(vs[1].rotation[:, 2])),
+    )
+
+
+def _autopilot(st: AutopilotStatus) -> AutopilotState:
+    return AutopilotState(
+        armed=st.armed,
+        mode=st.mode_name,
+        landed_state=st.landed_state,
+        p_ned=st.position_ned,
+    )
+
+
+def monitor_record(
+    t: float,
+    state: str,
+    obs: MocapObservation,
+    est: StateEstimate,
+    statuses: tuple[AutopilotStatus, AutopilotStatus],
+) -> MonitorRecord:
+    """The /monitor record of one mocap frame after the control stopped."""
+    poses = (obs.bar, *obs.vehicles)
+    mocap = tuple(None if p is None else _v3(p.position) for p in poses)
+    return MonitorRecord(
+        t=t,
+        state=state,
+        frame=obs.frame_number,
+        valid=est.valid,
+        mocap=(mocap[0], mocap[1], mocap[2]),
+        bar=_bar_state(est),
+        vehicles=_vehicle_states(est),
+        autopilots=(_autopilot(statuses[0]), _autopilot(statuses[1])),
     )
 
 
@@ -318,6 +401,15 @@ def summary_record(s: FlightSummary) -> SummaryRecord:
             dropouts=dict(s.mocap.dropouts),
             restarts=s.mocap.restarts,
         ),
+        end=None
+        if s.end is None
+        else EndRecord(
+            at_rest=s.end.at_rest,
+            t_end=round(s.end.t_end, 3),
+            bar_p=s.end.bar_p,
+            bar_err_m=s.end.bar_err_m,
+            bar_touchdown_mps=s.end.bar_touchdown_mps,
+        ),
     )
 
 
@@ -359,7 +451,10 @@ EVENT = Channel("/event", EventRecord)
 FLIGHT = Channel("/flight", FlightRecord)
 GATE = Channel("/mocap/gate", GateRecord)
 SUMMARY = Channel("/summary", SummaryRecord)
-CHANNELS: dict[str, Channel[Any]] = {c.topic: c for c in (FLIGHT, CONTROL, EVENT, GATE, SUMMARY)}
+MONITOR = Channel("/monitor", MonitorRecord)
+CHANNELS: dict[str, Channel[Any]] = {
+    c.topic: c for c in (FLIGHT, CONTROL, EVENT, GATE, SUMMARY, MONITOR)
+}
 
 
 def json_schema(channel: Channel[Any]) -> dict[str, Any]:

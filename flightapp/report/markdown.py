@@ -23,6 +23,43 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
+def _outcome(summary: SummaryRecord) -> str:
+    if summary.completed:
+        return "**COMPLETED**"
+    if summary.aborted:
+        return f"**ABORTED**: {summary.abort_reason}"
+    return f"**NOT COMPLETED**: {summary.abort_reason}"
+
+
+def _how_it_ended(summary: SummaryRecord | None, events: Sequence[EventRecord]) -> list[str]:
+    """The report's first lines: the outcome, its reason and time, how the bar came down."""
+    if summary is None:
+        return []
+    abort = next(
+        (e for e in events if e.kind.value == "fault" and e.text.startswith("abort:")), None
+    )
+    if summary.aborted and abort is not None:
+        head = f"**ABORTED** at T+{abort.t:.2f} s: {summary.abort_reason}."
+    else:
+        head = _outcome(summary) + "."
+    lines = [head]
+    end = summary.end
+    if end is not None:
+        td = end.bar_touchdown_mps
+        if td is not None:
+            lines.append(f"The bar touched down at {td:.2f} m/s after the control stopped.")
+        elif not summary.completed:
+            lines.append("The bar was on the ground when the control stopped.")
+        if end.at_rest:
+            rest = f"Everything at rest, both disarmed, at T+{end.t_end:.2f} s"
+        else:
+            rest = f"Not at rest when the log stopped (T+{end.t_end:.2f} s)"
+        if end.bar_err_m is not None:
+            rest += f"; the bar {100.0 * end.bar_err_m:.1f} cm from its last reference"
+        lines.append(rest + ".")
+    return [" ".join(lines), ""]
+
+
 def render_report(
     log_path: Path,
     summary: SummaryRecord | None,
@@ -31,7 +68,9 @@ def render_report(
     figure_error: str | None = None,
     mission: str | None = None,
 ) -> str:
-    lines = [f"# Flight report: {mission or log_path.stem}", "", f"Log: `{log_path}`", ""]
+    lines = [f"# Flight report: {mission or log_path.stem}", ""]
+    lines += _how_it_ended(summary, events)
+    lines += [f"Log: `{log_path}`", ""]
     lines += ["## Summary", ""]
     if summary is None:
         lines += [
@@ -40,12 +79,8 @@ def render_report(
             "",
         ]
     else:
-        if summary.completed:
-            outcome = "**COMPLETED**"
-        elif summary.aborted:
-            outcome = f"**ABORTED**: {summary.abort_reason}"
-        else:
-            outcome = f"**NOT COMPLETED**: {summary.abort_reason}"
+        outcome = _outcome(summary)
+        end = summary.end
         lines += [
             "| figure | value |",
             "|---|---|",
@@ -53,10 +88,21 @@ def render_report(
             f"| duration | {_f(summary.duration_s, '.1f', 's')} |",
             f"| bar position error, RMS over the plan | "
             f"{_f(summary.bar_pos_err_rms_m, '.2f', 'cm', 100.0)} |",
-            f"| bar position error, final | "
+            # the plan's last cycle: for an aborted flight not where the bar ended (below)
+            f"| bar position error, the plan's last cycle | "
             f"{_f(summary.bar_pos_err_final_m, '.2f', 'cm', 100.0)} |",
-            f"| bar yaw error, final | {_f(summary.bar_yaw_err_final_deg, '.2f', 'deg')} |",
+            f"| bar yaw error, the plan's last cycle | "
+            f"{_f(summary.bar_yaw_err_final_deg, '.2f', 'deg')} |",
         ]
+        if end is not None:
+            lines += [
+                f"| bar at rest: distance from its last reference | "
+                f"{_f(end.bar_err_m, '.2f', 'cm', 100.0)} |",
+                f"| bar touchdown speed after the control stopped | "
+                f"{_f(end.bar_touchdown_mps, '.2f', 'm/s')} |",
+                f"| at rest (both disarmed, every body still) | "
+                f"{f'T+{end.t_end:.2f} s' if end.at_rest else 'no: the monitor timed out'} |",
+            ]
         tmin, tmax = summary.tension_min_N, summary.tension_max_N
         for vid in tmin:
             lines.append(

@@ -49,6 +49,7 @@ from flightapp.log.records import (
     GateRecord,
     control_record,
     event_record,
+    monitor_record,
     summary_record,
 )
 from flightapp.mavlink.modes import Flavour
@@ -56,10 +57,16 @@ from flightapp.mocap.receiver import MocapReceiver
 from flightapp.runtime import projections
 from flightapp.runtime.checks import Preflight
 from flightapp.runtime.control import ControlLoop, CycleResult, Verdicts
-from flightapp.runtime.events import EventKind, FlightEvent, FlightStats, FlightSummary
+from flightapp.runtime.events import EventKind, FlightEnd, FlightEvent, FlightStats, FlightSummary
+from flightapp.runtime.monitor import EndMonitor, fastest
 from flightapp.runtime.operator import CommandInbox, OperatorCommand
 from flightapp.runtime.probe import NULL_PROBE, Probe
-from flightapp.runtime.sequencer import SequencedVehicle, Sequencer, SequencerOptions
+from flightapp.runtime.sequencer import (
+    FlightState,
+    SequencedVehicle,
+    Sequencer,
+    SequencerOptions,
+)
 from flightapp.runtime.snapshot import FlightSnapshot
 from flightapp.runtime.supervision import Geometry, SupervisorFeed, observe
 from flightapp.safety.supervisor import Observations, Supervisor
@@ -190,6 +197,7 @@ class FlightRuntime:
             self._run_preflight,
             self._latest_estimate,
             self._watch,
+            fastest=lambda: fastest(self._latest_estimate()),
         )
         self.feed = SupervisorFeed(
             self.supervisor,
@@ -207,6 +215,9 @@ class FlightRuntime:
         # snapshot shows it through the same view as a replay (runtime.snapshot.cycle_view)
         self.control.on_record = self._record_cycle
         self.last_record: ControlRecord | None = None
+        # after the control stopped: each frame to /monitor until at rest (runtime.monitor)
+        self.end_monitor = EndMonitor()
+        self.control.on_monitor = self._record_monitor
 
     # -- events and records ---------------------------------------------------------------
     @property
@@ -348,6 +359,22 @@ class FlightRuntime:
         if self.log is not None:
             self.record("/control", self.log.encode(rec))
 
+    def _record_monitor(self, r: CycleResult, state: FlightState) -> None:
+        self.end_monitor.add(r.est)
+        if self.log is not None:
+            statuses = (self.vehicles[0].link.status(), self.vehicles[1].link.status())
+            rec = monitor_record(r.t, state.value, r.obs, r.est, statuses)
+            self.record("/monitor", self.log.encode(rec))
+
+    def _end(self) -> FlightEnd | None:
+        """How the flight ended (None: nothing armed, nothing to measure)."""
+        at_rest = self.sequencer.at_rest
+        if at_rest is None:
+            return None
+        last = self.last_record
+        ref = last.ref.p if last is not None and last.ref is not None else None
+        return self.end_monitor.finish(at_rest, self.t_rel(), ref)
+
     # -- tasks -------------------------------------------------------------------------------
     async def _vision_task(self) -> None:
         """At vision_rate_hz, each vehicle's newest mocap pose to its autopilot, sent right after
@@ -441,6 +468,7 @@ class FlightRuntime:
             self.t_rel(),
             str(self.log.path) if self.log is not None else None,
             self.receiver.summary(self.estimator.gate_counts(self.receiver.bodies.names())),
+            self._end(),
         )
 
 

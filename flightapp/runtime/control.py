@@ -99,6 +99,8 @@ class ControlLoop:
         self.on_reacquired: Callable[[Verdicts], None] = lambda v: None
         self.supervise: Callable[[CycleResult], None] = lambda r: None
         self.on_record: Callable[[CycleResult], None] | None = None
+        # each frame after our control stopped, until the sequencer saw everything at rest
+        self.on_monitor: Callable[[CycleResult, FlightState], None] | None = None
         self._phase_seen: Phase | None = None
 
     async def run(self) -> None:
@@ -174,7 +176,10 @@ class ControlLoop:
         profile = self.profile
         state = self.state()
         if not est.valid or not (state.streams_idle or state.streams_profile):
-            return CycleResult(t, obs, est, profile.phase, None, None, None, out_prev, t_sent_prev)
+            idle = CycleResult(t, obs, est, profile.phase, None, None, None, out_prev, t_sent_prev)
+            if state.monitored and self.on_monitor is not None:
+                self.on_monitor(idle, state)
+            return idle
         probe = self.probe
         probe.cycle_started()
         phase = profile.phase

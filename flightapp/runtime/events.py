@@ -68,6 +68,28 @@ class FlightStats:
 
 
 @dataclass(frozen=True, slots=True)
+class FlightEnd:
+    """How the flight ended, measured after the control stopped commanding (runtime.monitor):
+    from the mocap estimate, until both vehicles were disarmed and at rest or the monitor timed
+    out. `bar_err_m` is the bar's distance from the last reference the controller held."""
+
+    at_rest: bool
+    t_end: float  # s since the start
+    bar_p: tuple[float, float, float] | None  # world ENU [m]
+    bar_err_m: float | None
+    bar_touchdown_mps: float | None  # its downward speed at the touchdown (None: never airborne)
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "at_rest": self.at_rest,
+            "t_end": round(self.t_end, 3),
+            "bar_p": self.bar_p,
+            "bar_err_m": self.bar_err_m,
+            "bar_touchdown_mps": self.bar_touchdown_mps,
+        }
+
+
+@dataclass(frozen=True, slots=True)
 class FlightSummary:
     completed: bool
     aborted: bool
@@ -82,6 +104,7 @@ class FlightSummary:
     log: str | None
     sim: SimOutcome | None = None  # SITL only: the world's ground truth at the end
     mocap: MocapSummary | None = None  # the system, the adapter that received the frames, counts
+    end: FlightEnd | None = None  # after the control stopped (None: nothing armed)
 
     def as_json(self) -> dict[str, object]:
         doc: dict[str, object] = {
@@ -99,6 +122,8 @@ class FlightSummary:
         }
         if self.mocap is not None:
             doc["mocap"] = self.mocap.as_json()
+        if self.end is not None:
+            doc["end"] = self.end.as_json()
         if self.sim is not None:
             doc["sim"] = self.sim.as_json()
         return doc

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 from flightapp.core.control import bar_mass_from_xi
 from flightapp.flight.profile import MotionProfile, Phase
 from flightapp.mocap.receiver import MocapSummary
-from flightapp.runtime.events import FlightEvent, FlightStats, FlightSummary
+from flightapp.runtime.events import FlightEnd, FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.sequencer import FlightState, SequencedVehicle, Sequencer
 from flightapp.runtime.snapshot import CycleView, FlightSnapshot, VehicleSnapshot, cycle_view
 
@@ -143,6 +143,7 @@ def summary(
     duration_s: float,
     log: str | None,
     mocap: MocapSummary | None = None,
+    end: FlightEnd | None = None,
 ) -> FlightSummary:
     ids = [v.vid for v in vehicles]
     tmin = {ids[i]: (r.lo if math.isfinite(r.lo) else None) for i, r in enumerate(stats.tensions)}
@@ -168,4 +169,5 @@ def summary(
         events=tuple(events),
         log=log,
         mocap=mocap,
+        end=end,
     )

@@ -5,6 +5,8 @@
     any state before ENDED --abort--> ABORTING (nothing of ours in the air)
                                     | ABORTING_IN_FLIGHT (armed under our control)
     ABORTING* --safe end--> ENDED
+    (the safe end of anything that armed waits, LANDING / ABORTING*, until both are disarmed and
+    every body is at rest, or a timeout: the control loop logs each frame meanwhile, /monitor)
 
 What each state lets the rest of the runtime do is a property of the state (`FlightState`): the
 control loop streams idle setpoints in STARTING and flies the profile in FLYING and HANDING_OVER;
@@ -85,6 +87,16 @@ class FlightState(Enum):
         return self.flying and not self.aborting
 
     @property
+    def monitored(self) -> bool:
+        """Our control stopped but the vehicles may still move (their LAND, a fall): the control
+        loop logs each frame (/monitor) until the sequencer saw everything at rest."""
+        return self in (
+            FlightState.LANDING,
+            FlightState.ABORTING,
+            FlightState.ABORTING_IN_FLIGHT,
+        )
+
+    @property
     def over(self) -> bool:
         return self in (FlightState.ENDED, FlightState.DONE)
 
@@ -114,6 +126,11 @@ class SequencerOptions:
     confirm_via_inbox: bool = False
     confirm: Callable[[str], Awaitable[bool]] | None = None  # None: the stdin prompt
     prompt: str = "Type 'fly' to arm both vehicles and take off: "
+    # at rest: every body (bar, vehicles) slower than rest_speed_mps for rest_dwell_s, both
+    # disarmed; the bar settles on the ground within a second or two of its touchdown
+    rest_speed_mps: float = 0.05
+    rest_dwell_s: float = 1.0
+    rest_timeout_s: float = 10.0  # after both disarmed (or the land timeout): logged, then over
 
 
 @dataclass(slots=True)
@@ -139,6 +156,7 @@ class Sequencer:
         preflight: Callable[[], Awaitable[list[str]]],
         latest_estimate: Callable[[], StateEstimate | None],
         watch: Callable[[float], None],
+        fastest: Callable[[], float | None] | None = None,
     ) -> None:
         self.clock = clock
         self.vehicles = vehicles
@@ -149,6 +167,9 @@ class Sequencer:
         self.preflight = preflight
         self.latest_estimate = latest_estimate
         self.watch = watch  # the supervisor's tick outside the control loop
+        # the fastest body's speed now [m/s] (None: not measured); None: no wait for the rest
+        self.fastest = fastest
+        self.at_rest: bool | None = None  # after the safe end: None when nothing had armed
         self.state = FlightState.CONNECTING
         self.transitions: list[tuple[float, FlightState]] = [(clock.now(), self.state)]
         self.abort_reason: str | None = None
@@ -321,6 +342,7 @@ class Sequencer:
     async def safe_end(self) -> None:
         """The single way out: both disarmed on the ground, or both landing under their autopilots."""
         armed = [v.link.status().armed for v in self.vehicles]
+        flew = any(armed) or self.state.flying
         if self.state is FlightState.ABORTING_IN_FLIGHT or (self.aborted and any(armed)):
             # the app can no longer be trusted to control: the autopilots' own landing, both at once
             await asyncio.gather(*(v.link.set_mode(ModeIntent.LAND) for v in self.vehicles))
@@ -354,7 +376,56 @@ class Sequencer:
             )
         else:
             self.emit(EventKind.SAFE, "both vehicles disarmed")
+        if flew and self.fastest is not None:
+            await self._until_at_rest(self.fastest)
         self._to(FlightState.ENDED)
+
+    async def _until_at_rest(self, fastest: Callable[[], float | None]) -> None:
+        """Disarmed is not still: a bar handed to the autopilots' LAND is still coming down. The
+        flight goes on being logged until both are disarmed and every body is still for the
+        dwell, or the timeout (logged): the log then holds the whole descent."""
+        opt = self.opt
+        t_end = self.clock.now() + opt.rest_timeout_s
+        still_since: float | None = None
+        unmeasured_since: float | None = None
+        speed: float | None = None
+        while True:
+            now = self.clock.now()
+            speed = fastest()
+            armed = any(v.link.status().armed for v in self.vehicles)
+            if speed is None:  # no valid estimate (mocap lost): nothing to log, nothing to wait for
+                unmeasured_since = now if unmeasured_since is None else unmeasured_since
+                if now - unmeasured_since >= opt.rest_dwell_s:
+                    break
+            else:
+                unmeasured_since = None
+            if not armed and speed is not None and speed < opt.rest_speed_mps:
+                still_since = now if still_since is None else still_since
+                if now - still_since >= opt.rest_dwell_s:
+                    self.at_rest = True
+                    self.emit(
+                        EventKind.SAFE,
+                        f"at rest: both disarmed, every body below {opt.rest_speed_mps:g} m/s "
+                        f"for {opt.rest_dwell_s:g} s",
+                    )
+                    return
+            else:
+                still_since = None
+            if now >= t_end:
+                break
+            await self.clock.sleep(0.05)
+        self.at_rest = False
+        if speed is None:
+            what = f"rest not measured: no valid mocap estimate for {opt.rest_dwell_s:g} s"
+        else:
+            what = (
+                f"not at rest {opt.rest_timeout_s:g} s after the safe end "
+                f"(fastest body {speed:.2f} m/s)"
+            )
+        self.emit(
+            EventKind.FAULT,
+            f"{what} ({'armed' if armed else 'disarmed'}): the log stops here",
+        )
 
     def finish(self) -> None:
         """The summary is written: the flight is DONE (what the dashboard waits for to quit)."""

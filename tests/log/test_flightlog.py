@@ -18,6 +18,7 @@ from mcap.writer import Writer
 from pymavlink.dialects.v20 import common as mavlink2
 
 from flightapp.flight.profile import Phase
+from flightapp.links.base import AutopilotStatus
 from flightapp.log.flightlog import (
     FlightLogWriter,
     LogFormatError,
@@ -35,13 +36,17 @@ from flightapp.log.records import (
     FlightRecord,
     GateCounts,
     GateRecord,
+    MonitorRecord,
     SummaryRecord,
     json_schema,
+    monitor_record,
 )
 from flightapp.runtime.events import EventKind
 from tests.log.test_control_record import cycles
 
 V1_LOG = Path(__file__).parent / "data" / "v1-hover.mcap"  # a SITL hover by the v1 writer, thinned
+# the records below (FLIGHT, 20 /control of cycles(20), EVENT, GATE, SUMMARY) by the v2 writer
+V2_LOG = Path(__file__).parent / "data" / "v2-records.mcap"
 
 FLIGHT = FlightRecord(
     mission="test",
@@ -72,6 +77,13 @@ SUMMARY = SummaryRecord(
 )
 
 
+def _monitor() -> MonitorRecord:
+    args = cycles(1)[0]
+    landing = AutopilotStatus(armed=True, mode_name="LAND", landed_state=4, position_ned=None)
+    down = AutopilotStatus(armed=False, mode_name="AUTO_LAND", landed_state=1)
+    return monitor_record(args[0], "aborting in flight", args[2], args[3], (landing, down))
+
+
 def _write_flight(path: Path) -> list[Any]:
     w = FlightLogWriter(path, metadata={"mission": "test"})
     w.write("/flight", 0.0, FLIGHT)
@@ -79,6 +91,7 @@ def _write_flight(path: Path) -> list[Any]:
     for k, data in enumerate(controls):
         w.write("/control", k * 0.01, data)
     w.write("/event", 0.5, EVENT)
+    w.write("/monitor", 0.9, FlightLogWriter.encode(_monitor()))
     w.write("/mocap/gate", 1.0, GATE)
     w.write("/summary", 1.0, SUMMARY)
     w.close()
@@ -102,6 +115,13 @@ def test_every_channel_round_trips_to_its_typed_record(tmp_path: Path) -> None:
     by_topic = {r.topic: r.data for r in recs}
     assert by_topic["/event"] == EVENT
     assert by_topic["/mocap/gate"] == GATE
+    mon = by_topic["/monitor"]
+    assert mon == _monitor()
+    assert isinstance(mon, MonitorRecord)
+    assert mon.autopilots[0].armed
+    assert mon.autopilots[0].p_ned is None
+    assert mon.autopilots[1].mode == "AUTO_LAND"
+    assert mon.mocap[0] == pytest.approx(cycles(1)[0][2].bar.position.tolist())
     assert GATE.bodies[1] == GateCounts(body="astec", frozen=3, reacquired=1)
     s = by_topic["/summary"]
     assert isinstance(s, SummaryRecord)
@@ -209,6 +229,22 @@ def _mcap_with_library(path: Path, library: str, data: bytes = b"{}") -> None:
         ch = w.register_channel("/event", "json", sid)
         w.add_message(ch, log_time=0, data=data, publish_time=0)
         w.finish()  # type: ignore[no-untyped-call]
+
+
+def test_a_v2_log_of_the_previous_release_reads() -> None:
+    recs = list(read_log(V2_LOG))
+    with open(V2_LOG, "rb") as fh:
+        assert make_reader(fh).get_header().library == "flightapp-log/2"
+    by_topic = {r.topic: r.data for r in recs}
+    assert by_topic["/flight"] == FLIGHT
+    assert by_topic["/event"] == EVENT
+    assert by_topic["/mocap/gate"] == GATE
+    s = by_topic["/summary"]
+    assert isinstance(s, SummaryRecord)
+    assert s.end is None
+    assert s == SummaryRecord(**{**_fields(SUMMARY), "bar_pos_err_rms_m": None})
+    assert [c for _, c in read_channel(V2_LOG, CONTROL)] == _control_records(20)
+    assert "/monitor" not in by_topic
 
 
 def test_other_versions_and_other_files_are_refused_by_name(tmp_path: Path) -> None:

@@ -113,6 +113,23 @@ def test_nothing_is_sent_outside_the_streaming_states(state: FlightState) -> Non
     assert rig.stats.cycles == 6  # every estimate counts as a cycle
 
 
+@pytest.mark.parametrize("state", list(S))
+def test_after_the_control_stopped_every_frame_is_monitored(state: FlightState) -> None:
+    rig = Rig()
+    monitored: list[tuple[CycleResult, FlightState]] = []
+    rig.loop.on_monitor = lambda r, st: monitored.append((r, st))
+    rig.state = state
+    _warm(rig)
+    res = rig.cycle()
+    if state in (S.LANDING, S.ABORTING, S.ABORTING_IN_FLIGHT):
+        assert len(monitored) == 6  # every frame, the estimate's warm-up too (valid or not)
+        assert monitored[-1] == (res, state)
+        assert res.setpoints is None
+        assert rig.links[0].sent == rig.links[1].sent == []
+    else:  # streaming (its /control record), or nothing flew yet, or the flight is over
+        assert monitored == []
+
+
 def test_starting_streams_idle_setpoints_to_both() -> None:
     rig = Rig()
     rig.state = S.STARTING

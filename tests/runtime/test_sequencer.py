@@ -181,6 +181,11 @@ class Rig:
         if len(self.watch_times) >= self.flight_ticks:
             self.profile.phase = Phase.LANDED
 
+    def measure(self, speed: Callable[[float], float | None]) -> Rig:
+        """The fastest body's speed at t on the rig's clock: the sequencer waits for the rest."""
+        self.seq.fastest = lambda: speed(self.clock.now())
+        return self
+
     def states(self) -> list[FlightState]:
         return [s for _, s in self.seq.transitions]
 
@@ -371,6 +376,58 @@ async def test_safe_end_in_flight_abort_lands_both_under_their_autopilots() -> N
         "both autopilots commanded to LAND",
         "both vehicles disarmed",
     ]
+
+
+@pytest.mark.asyncio
+async def test_after_an_abort_the_flight_ends_only_once_everything_is_at_rest() -> None:
+    t_still: list[float] = []  # the bar comes to rest 3 s after the abort (the vehicles earlier)
+    rig = Rig().measure(lambda t: 0.02 if t_still and t >= t_still[0] else 0.8)
+    task = await rig.run_until(S.FLYING)
+    t_abort = rig.clock.now()
+    t_still.append(t_abort + 3.0)
+    rig.seq.abort("supervisor: bar mocap lost")
+    await asyncio.wait_for(task, 10.0)
+    # the links disarm 2 s after LAND; at rest needs both disarmed and 1 s (the dwell) still
+    t_ended = rig.seq.transitions[-1][0]
+    assert t_ended == pytest.approx(t_abort + 3.0 + 1.0, abs=0.15)  # (polled at 50 ms)
+    assert rig.states()[-3:] == [S.FLYING, S.ABORTING_IN_FLIGHT, S.ENDED]
+    assert rig.seq.at_rest is True
+    assert rig.texts()[-2:] == [
+        "both vehicles disarmed",
+        "at rest: both disarmed, every body below 0.05 m/s for 1 s",
+    ]
+
+
+@pytest.mark.parametrize(
+    ("speed", "ends_after_s", "fault"),
+    [
+        # still moving: the timeout (4 s after the disarm, 2 s after LAND)
+        (0.3, 2.0 + 4.0, "not at rest 4 s after the safe end (fastest body 0.30 m/s)"),
+        # mocap lost, no estimate to log: the dwell, not the timeout
+        (None, 2.0 + 1.0, "rest not measured: no valid mocap estimate for 1 s"),
+    ],
+)
+@pytest.mark.asyncio
+async def test_no_rest_ends_the_flight_logged(
+    speed: float | None, ends_after_s: float, fault: str
+) -> None:
+    rig = Rig(rest_timeout_s=4.0).measure(lambda t: speed)
+    task = await rig.run_until(S.LANDING)
+    t_land = rig.clock.now()
+    await asyncio.wait_for(task, 10.0)
+    assert rig.seq.at_rest is False
+    assert rig.texts(EventKind.FAULT)[-1] == f"{fault} (disarmed): the log stops here"
+    assert rig.seq.transitions[-1][0] == pytest.approx(t_land + ends_after_s, abs=0.2)
+    assert rig.states()[-1] is S.ENDED
+
+
+@pytest.mark.asyncio
+async def test_nothing_armed_nothing_to_wait_for() -> None:
+    rig = Rig().measure(lambda t: 1.0)
+    rig.preflight_failures = ["mocap: bar not tracked"]
+    await rig.run()
+    assert rig.seq.at_rest is None
+    assert not any(t.startswith(("at rest", "not at rest")) for t in rig.texts())
 
 
 @pytest.mark.asyncio

@@ -71,7 +71,9 @@ def test_mocap_lost_in_flight_hands_over_to_the_autopilots_landing(tmp_path: Pat
     assert s.abort_reason.startswith("mocap lost")
     texts = _texts(s)
     assert "both autopilots commanded to LAND" in texts
-    assert texts[-1] == "both vehicles disarmed"
+    assert texts[-2] == "both vehicles disarmed"
+    # no mocap, no estimate: the end is not measured (and not waited for), said so
+    assert texts[-1].startswith("rest not measured: no valid mocap estimate")
     # detected within the staleness limit (0.25 s) plus one watchdog period of the plan-time fault
     plan_t = next(e.t for e in s.events if e.text.startswith("plan:"))
     fault_t = next(e.t for e in s.events if e.text.startswith("abort: mocap lost"))

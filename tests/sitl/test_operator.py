@@ -22,6 +22,7 @@ from tests.sitl.flights import MISSIONS
 
 pytestmark = pytest.mark.sitl
 PYM = ["vehicles[0].link.backend=pymavlink", "plan.steps[0].goto.duration=60.0"]
+AT_REST = "at rest: both disarmed, every body below 0.05 m/s for 1 s"  # the last event
 
 
 def _run(
@@ -113,7 +114,7 @@ def test_operator_hold_resume_and_land(tmp_path: Path) -> None:
     assert not s.completed
     assert not s.aborted
     assert s.abort_reason == "landed before the plan's end (land requested)"
-    assert [e.text for e in s.events][-1] == "both vehicles disarmed"
+    assert [e.text for e in s.events][-2:] == ["both vehicles disarmed", AT_REST]
 
 
 def test_read_only_monitor_may_abort_but_not_command(tmp_path: Path) -> None:
@@ -132,7 +133,7 @@ def test_read_only_monitor_may_abort_but_not_command(tmp_path: Path) -> None:
     assert s.abort_reason == "operator abort (from ipc monitor)"
     texts = [e.text for e in s.events]
     assert "both autopilots commanded to LAND" in texts
-    assert texts[-1] == "both vehicles disarmed"
+    assert texts[-2:] == ["both vehicles disarmed", AT_REST]
 
 
 def test_flightapp_abort_from_another_terminal(tmp_path: Path) -> None:
@@ -155,7 +156,7 @@ def test_flightapp_abort_from_another_terminal(tmp_path: Path) -> None:
     assert res == (0, "flightapp abort: accepted\n")
     assert s.aborted
     assert s.abort_reason == "operator abort (from ipc abort)"
-    assert [e.text for e in s.events][-1] == "both vehicles disarmed"
+    assert [e.text for e in s.events][-2:] == ["both vehicles disarmed", AT_REST]
 
 
 def test_take_off_waits_for_the_operators_confirmation(tmp_path: Path) -> None:

@@ -29,7 +29,8 @@ def test_report_of_a_sitl_flight(
     # every event, in order, up to the last one (from the summary: complete)
     rows = [ln for ln in md.splitlines() if re.match(r"\| +\d+\.\d\d \|", ln)]
     assert "| phase | connect |" in rows[0]
-    assert rows[-1].endswith("| safe | both vehicles disarmed |")
+    assert rows[-2].endswith("| safe | both vehicles disarmed |")
+    assert "| safe | at rest: both disarmed" in rows[-1]
     # the figure: a PNG beside the report, linked by a relative path
     link = re.search(r"!\[Fig\. 5 panels\]\(([^)]+)\)", md)
     assert link is not None

@@ -1,10 +1,14 @@
-"""Operator commands: from the dashboard, from signals, from `flightapp abort` (local IPC)."""
+"""Operator commands: from the dashboard, from signals, from `flightapp abort` (local IPC); the
+headless take-off question on the terminal."""
 
 from __future__ import annotations
 
 import asyncio
+import os
+import sys
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any, TextIO
 
 
 class Command(Enum):
@@ -40,3 +44,49 @@ class CommandInbox:
 
     async def get(self) -> OperatorCommand:
         return await self._q.get()
+
+
+async def prompt_line(
+    prompt: str, stop: asyncio.Event, fd: int | None = None, out: TextIO | None = None
+) -> str | None:
+    """Ask on the terminal: the answer's line, "" at the end of input, None when `stop` is set
+    first (Ctrl-C is an abort). stdin is read on the event loop when it has a line (add_reader),
+    not by a thread blocked in input(): such a thread outlives an abort, and the loop's shutdown
+    joins it, so the process would wait for Enter after the operator's Ctrl-C."""
+    fd = sys.stdin.fileno() if fd is None else fd
+    out = sys.stdout if out is None else out
+    out.write(prompt)
+    out.flush()
+    loop = asyncio.get_running_loop()
+    answer: asyncio.Future[str] = loop.create_future()
+    buf = bytearray()
+
+    def readable() -> None:
+        try:
+            chunk = os.read(fd, 4096)
+        except BlockingIOError:
+            return
+        except OSError:
+            chunk = b""
+        buf.extend(chunk)
+        if (not chunk or b"\n" in buf) and not answer.done():
+            answer.set_result(bytes(buf).split(b"\n", 1)[0].decode(errors="replace"))
+
+    try:
+        loop.add_reader(fd, readable)
+    except (PermissionError, ValueError, OSError):  # a regular file: it never blocks
+        while not answer.done():
+            readable()
+        return answer.result()
+    stopped = asyncio.ensure_future(stop.wait())
+    waiting: set[asyncio.Future[Any]] = {answer, stopped}
+    try:
+        await asyncio.wait(waiting, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        loop.remove_reader(fd)
+        stopped.cancel()
+    if answer.done():
+        return answer.result()
+    out.write("\n")  # the prompt's line ends; what follows is the abort's
+    out.flush()
+    return None

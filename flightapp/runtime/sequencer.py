@@ -35,7 +35,7 @@ from flightapp.flight.profile import Phase
 from flightapp.links.base import AutopilotStatus, VehicleLink
 from flightapp.mavlink.modes import Flavour, ModeIntent
 from flightapp.runtime.events import EventKind
-from flightapp.runtime.operator import Command, OperatorCommand
+from flightapp.runtime.operator import Command, OperatorCommand, prompt_line
 from flightapp.safety.supervisor import Response
 
 log = logging.getLogger(__name__)
@@ -314,11 +314,9 @@ class Sequencer:
         ask = self.opt.confirm
         prompt = self.opt.prompt
         if ask is None:
-            try:
-                answer = await asyncio.to_thread(input, prompt)
-            except EOFError:  # no terminal to ask: that is not a yes
-                answer = ""
-            ok = answer.strip().lower() == "fly"
+            # None: aborted meanwhile (Ctrl-C); "": no terminal to ask. Neither is a yes.
+            answer = await prompt_line(prompt, self._aborted)
+            ok = answer is not None and answer.strip().lower() == "fly"
         else:
             ok = await ask(prompt)
         self.emit(

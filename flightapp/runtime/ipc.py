@@ -90,6 +90,8 @@ class ControlServer:
         self._clock = clock
         self._period = 1.0 / rate_hz
         self._server: asyncio.AbstractServer | None = None
+        # each connection's handler and its writer: closed and awaited when the server stops
+        self._handlers: dict[asyncio.Task[Any], asyncio.StreamWriter] = {}
         self.clients = 0
 
     async def serve(self) -> None:
@@ -106,9 +108,22 @@ class ControlServer:
             self._server.close()
             with contextlib.suppress(FileNotFoundError):
                 self.path.unlink()
+            await self._close_clients()
+
+    async def _close_clients(self, within_s: float = 1.0) -> None:
+        """Each handler must end by returning, not be cancelled when the loop shuts down: Python
+        3.11's start_unix_server logs a cancelled handler as 'asyncio ERROR Exception in callback
+        ... CancelledError' (fixed in 3.12). Closing its connection gives its reader EOF; it ends."""
+        for w in self._handlers.values():
+            w.close()
+        if self._handlers:
+            await asyncio.wait(list(self._handlers), timeout=within_s)
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         self.clients += 1
+        handler = asyncio.current_task()
+        if handler is not None:
+            self._handlers[handler] = writer
         try:
             hello = await _read_json(reader)
             role = hello.get("hello") if hello else None
@@ -136,6 +151,8 @@ class ControlServer:
             pass
         finally:
             self.clients -= 1
+            if handler is not None:
+                self._handlers.pop(handler, None)
             writer.close()
             with contextlib.suppress(ConnectionError):
                 await writer.wait_closed()

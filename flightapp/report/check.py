@@ -20,11 +20,18 @@ JSON_VERSION = 1
 
 _GAIN_UNITS = {"k_r": "1/s", "ki_z": "1/s^3"}
 
+# printed after "asymmetry: <verdict>": the verdict's word is not repeated
 _ASYMMETRY_TEXT = {
-    "good": "good asymmetry (Remark 7): no proportional-gain threshold above zero",
-    "bad": "bad asymmetry (Remark 7): the proportional gains must exceed a positive threshold "
+    "good": "(Remark 7): no proportional-gain threshold above zero",
+    "bad": "(Remark 7): the proportional gains must exceed a positive threshold "
     "(see conditions x.kp and y.kp)",
-    "symmetric": "symmetric system: the closed forms reduce to the symmetric case (Remark 6)",
+    "symmetric": "(Remark 6): the closed forms reduce to the symmetric case",
+}
+# what a row's value is where it is not a gain (below the conditions table)
+_CONDITION_LEGENDS = {
+    "psi.routh": "psi.routh: the value is the smallest leading Hurwitz minor of A_psi's "
+    "characteristic polynomial (mixed units: what counts is its sign; every minor > 0 iff A_psi "
+    "is Hurwitz)",
 }
 
 
@@ -180,6 +187,22 @@ def format_eigenvalues(eigs: list[complex], digits: int = 3) -> str:
     return ", ".join(out)
 
 
+def _no_closed_form(report: StabilityReport, numeric: bool) -> str:
+    """What a '-' threshold means, and what the conditions still say about it."""
+    text = "-: no closed form for these gains"
+    if report.thresholds.kp_y_min is None:
+        y_kp = next((c for c in report.conditions if c.name == "y.kp"), None)
+        text += (
+            "; kp_y_min: A_psi is a general C5 here (kp_psi != k_r kd_psi), so only A_y's own "
+            "bound is in closed form"
+        )
+        if y_kp is not None:
+            text += f", kp_y > {_g(y_kp.limit)} (row y.kp)"
+    if numeric:
+        text += "; the numeric column below covers every block"
+    return text
+
+
 def threshold_table(report: StabilityReport, numeric: Thresholds) -> Table:
     """Closed form (section VI) beside the bisection on the 24 eigenvalues, with their difference."""
     tt = Table(
@@ -308,11 +331,16 @@ def render_check(
         mark = "[green]ok[/]" if c.satisfied else "[red]FAIL[/]"
         ct.add_row(c.name, c.text, _g(c.value), _g(c.limit), _g(c.margin), mark)
     console.print(ct)
+    for c in report.conditions:
+        if c.name in _CONDITION_LEGENDS:
+            console.print(f"  ({_CONDITION_LEGENDS[c.name]})")
     th = report.thresholds
     console.print(
         f"thresholds: kp_x_min = {_g(th.kp_x_min)}, kp_y_min = {_g(th.kp_y_min)}, "
         f"ki_z_max = {_g(th.ki_z_max)}, kr_min = {_g(th.kr_min)}"
     )
+    if any(v is None for _, v in th.as_pairs()):
+        console.print(f"  ({_no_closed_form(report, numeric is not None)})")
     if numeric is not None:
         console.print(threshold_table(report, numeric))
         console.print(
@@ -359,7 +387,7 @@ def render_check(
         console.print(bt)
 
     console.print(
-        f"asymmetry: [bold]{report.asymmetry}[/] - {_ASYMMETRY_TEXT.get(report.asymmetry, '')}"
+        f"asymmetry: [bold]{report.asymmetry}[/] {_ASYMMETRY_TEXT.get(report.asymmetry, '')}"
     )
     for note in report.notes:
         console.print(f"note: {note}")

@@ -4,6 +4,7 @@ the text report, clean errors, lazy imports."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -133,6 +134,25 @@ def test_text_report(capsys: pytest.CaptureFixture[str]) -> None:
     for name in mission_json["thresholds_numeric"]:
         assert name in text  # the closed form vs numeric table
     assert f"asymmetry: {mission_json['asymmetry']}" in text
+
+
+def test_text_report_says_what_its_dashes_and_odd_values_mean(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["check", str(PAPER_MISSION)]) == 0
+    text = " ".join(capsys.readouterr().out.split())  # rich wraps at the terminal's width
+    verdict = re.search(r"asymmetry: (\w+) (.*?)\)", text)
+    assert verdict is not None
+    assert verdict.group(1) == "bad"
+    assert "bad" not in verdict.group(2)  # the verdict's word once ("bad - bad asymmetry")
+    # kp_y_min has no closed form with these gains: the dash is explained, with A_y's own bound
+    assert "kp_y_min = -," in text
+    y_limit = json.loads(run("check", str(PAPER_MISSION), "--json").stdout)["conditions"]
+    y_kp = next(c for c in y_limit if c["name"] == "y.kp")
+    assert "-: no closed form for these gains; kp_y_min: A_psi is a general C5" in text
+    assert f"kp_y > {y_kp['limit']:.4g} (row y.kp)" in text
+    # psi.routh's value is not a gain: its legend
+    assert "psi.routh: the value is the smallest leading Hurwitz minor" in text
 
 
 def test_unstable_integral_gain_exits_1(capsys: pytest.CaptureFixture[str]) -> None:

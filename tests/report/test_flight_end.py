@@ -3,6 +3,7 @@ is in /monitor, the summary measures its end, the report says so first, the plot
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -94,3 +95,28 @@ def test_the_report_of_an_aborted_flight_starts_with_the_abort(
     assert "operator abort (from ipc operator)" in text
     assert "m/s" in text  # the bar's touchdown speed
     assert (tmp_path / "r.png").stat().st_size > 10_000
+
+
+def test_the_plot_marks_the_phases_and_events_on_the_events_clock(
+    aborted_log: Path, tmp_path: Path
+) -> None:
+    from flightapp.report.plot import event_marks, load_series, phase_spans, plot_flight
+
+    s = load_series(aborted_log)
+    spans = phase_spans(s)
+    names = [name for _, _, name in spans]
+    assert names[:2] == ["takeoff", "lift"]
+    assert names[-2:] == ["plan", "aborting in flight"]
+    assert all(t0 <= t1 for t0, t1, _ in spans)
+    assert all(a[1] <= b[0] for a, b in itertools.pairwise(spans))
+    labels = {label: t for t, label, _ in event_marks(s)}  # long texts cut at 40 characters
+    t_abort = next(t for label, t in labels.items() if label.startswith("abort: operator abort"))
+    assert t_abort == next(e.t for e in s.events if e.text.startswith("abort:"))
+    # the same clock as the events: the plan span ends at the abort, the monitor span after it
+    assert spans[-2][1] == pytest.approx(t_abort, abs=0.02)
+    assert spans[-1][0] == pytest.approx(t_abort, abs=0.02)
+    assert "both autopilots commanded to LAND" in labels
+    assert any(label.startswith("at rest") for label in labels)
+    assert spans[-1][1] == pytest.approx(max(s.m_t))
+    out = plot_flight(aborted_log, tmp_path / "f.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

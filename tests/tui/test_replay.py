@@ -250,13 +250,15 @@ def test_replay_refuses_a_log_of_a_newer_schema_by_name(tmp_path: Path) -> None:
     from mcap.writer import Writer
 
     from flightapp.cli import EXIT_INVALID, main
+    from flightapp.log.records import SCHEMA_VERSION
 
+    newer = SCHEMA_VERSION + 1
     path = tmp_path / "future.mcap"
     with open(path, "wb") as fh:
         w = Writer(fh)
-        w.start(profile="", library="flightapp-log/3")
+        w.start(profile="", library=f"flightapp-log/{newer}")
         w.finish()  # type: ignore[no-untyped-call]
-    with pytest.raises(ValueError, match=rf"{path}: flight-log schema version 3"):
+    with pytest.raises(ValueError, match=rf"{path}: flight-log schema version {newer}"):
         ReplayLog(path)
     assert main(["report", str(path)]) == EXIT_INVALID
 

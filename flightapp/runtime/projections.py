@@ -13,7 +13,7 @@ from flightapp.flight.estimator import BodyEstimate, StateEstimate
 from flightapp.flight.profile import MotionProfile, Phase
 from flightapp.frames import axis_pitch_deg
 from flightapp.mocap.receiver import MocapSummary
-from flightapp.runtime.events import FlightEvent, FlightStats, FlightSummary
+from flightapp.runtime.events import FlightEnd, FlightEvent, FlightStats, FlightSummary
 from flightapp.runtime.sequencer import FlightState, SequencedVehicle, Sequencer
 from flightapp.runtime.snapshot import (
     CycleView,
@@ -220,6 +220,7 @@ def summary(
     duration_s: float,
     log: str | None,
     mocap: MocapSummary | None = None,
+    end: FlightEnd | None = None,
 ) -> FlightSummary:
     ids = [v.vid for v in vehicles]
     tmin = {ids[i]: (r.lo if math.isfinite(r.lo) else None) for i, r in enumerate(stats.tensions)}
@@ -244,4 +245,5 @@ def summary(
         events=tuple(events),
         log=log,
         mocap=mocap,
+        end=end,
     )

@@ -92,7 +92,9 @@ def test_the_end_banner_of_a_real_flight_arrives_before_the_socket_closes(
     assert final is not None
     assert final.outcome == "COMPLETED"
     assert app.status_text == ENDED_TEXT  # the final state came before the close
-    assert final.events[0][2] == "both vehicles disarmed"
+    # the last events: the disarm, then the wait until everything is at rest (issue 13, section 2)
+    assert final.events[0][2].startswith("at rest:"), final.events[0]
+    assert "both vehicles disarmed" in [e[2] for e in final.events[:3]]
     assert not final.armed_any
     assert "flying" in states
     flat = " ".join(screen.replace("│", " ").split())

@@ -6,7 +6,7 @@ import math
 from collections.abc import Iterable
 from typing import Any, Literal
 
-from pydantic import Field, ValidationInfo, field_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from flightapp.config.bar import BarConfig
 from flightapp.config.fields import Loc, NonEmptyText, Positive, Strict, Text, fmt, raise_issues
@@ -233,3 +233,12 @@ class MissionConfig(SystemConfig):
             return mocap
         raise_issues(unknown_vehicle_keys(("vehicle_bodies",), mocap.vehicle_bodies, ids))
         return mocap
+
+    @model_validator(mode="after")
+    def _link_budgets(self) -> MissionConfig:
+        # each link must carry what the mission sends and asks for (docs/links.md)
+        from flightapp.config.linkbudget import budget_issues
+
+        raise_issues(budget_issues(self))
+        return self
+

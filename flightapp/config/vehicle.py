@@ -8,6 +8,7 @@ from typing import Annotated, Literal
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from flightapp.config.fields import (
+    Fraction,
     Identifier,
     NonEmptyText,
     Positive,
@@ -32,17 +33,23 @@ class ThrustModelConfig(Strict):
         return ThrustModel(max_thrust=self.max_thrust_n, curve=self.curve)
 
 
-_MAVSDK_URL = re.compile(r"^(udp|udpin|udpout|tcp|tcpin|tcpout|serial)://\S*$")
-
-
 class AutopilotLink(Strict):
     """How the ground station talks to this vehicle's autopilot."""
 
     backend: Literal["mavsdk", "pymavlink"]
     flavour: Literal["px4", "ardupilot"]
     url: NonEmptyText = Field(
-        description="udpin://HOST:PORT (listen; PX4 SITL sends to 14540+i) or udpout://HOST:PORT; "
-        "mavsdk also takes tcpout://host:5760 and serial:///dev/ttyUSB0:57600"
+        description="udpin://HOST:PORT (listen; PX4 SITL sends to 14540+i), udpout://HOST:PORT, "
+        "tcpin://HOST:PORT, tcpout://HOST:PORT (e.g. ArduPilot SITL's 5760) or "
+        "serial://DEVICE[:BAUD] (e.g. serial:///dev/ttyACM0:921600; 57600 if omitted); docs/links.md"
+    )
+    capacity_bytes_per_s: Positive | None = Field(
+        None,
+        description="what the link carries in each direction [B/s], for the bandwidth budget: a "
+        "radio's air rate or a network's figure; default: a serial url's baud / 10, none for UDP/TCP",
+    )
+    max_link_share: Fraction = Field(
+        0.8, description="the mission may need at most this share of the link's capacity"
     )
     system_id: Annotated[int, Field(strict=True, ge=1, le=255)] = 1
     component_id: Annotated[int, Field(strict=True, ge=0, le=255)] = 1
@@ -72,35 +79,6 @@ class AutopilotLink(Strict):
             )
         return self
 
-    @model_validator(mode="after")
-    def _url_matches_backend(self) -> AutopilotLink:
-        if self.backend == "mavsdk" and not _MAVSDK_URL.match(self.url):
-            raise_issues(
-                [
-                    (
-                        ("url",),
-                        f"{self.url!r} is not a MAVSDK connection url "
-                        "(e.g. udpin://0.0.0.0:14540, tcpout://127.0.0.1:5760, serial:///dev/ttyACM0:57600)",
-                    )
-                ]
-            )
-        if self.backend == "pymavlink":
-            from flightapp.mavlink.url import parse_udp_url
-
-            try:
-                parse_udp_url(self.url)
-            except ValueError as exc:
-                raise_issues(
-                    [
-                        (
-                            ("url",),
-                            f"{exc} (the pymavlink backend speaks UDP: udpin://0.0.0.0:14550 or "
-                            "udpout://192.168.1.10:14555)",
-                        )
-                    ]
-                )
-        return self
-
 
 class VehicleConfig(Strict):
     """One multirotor: the model's point mass on a cable (section III) plus its hardware."""
@@ -122,6 +100,34 @@ class VehicleConfig(Strict):
         if isinstance(length, float) and (reason := off_bar_reason(d, length)):
             raise ValueError(reason)
         return d
+
+    @field_validator("link")
+    @classmethod
+    def _url_matches_backend(cls, link: AutopilotLink, info: ValidationInfo) -> AutopilotLink:
+        # here rather than in AutopilotLink, so that the message names the vehicle
+        vid = info.data.get("id", "?")
+        reason = url_problem(link.url, link.backend)
+        if reason is not None:
+            raise_issues([(("url",), f"vehicle {vid}: {reason}")])
+        return link
+
+
+def url_problem(url: str, backend: str) -> str | None:
+    """Why `url` cannot configure `backend`'s link (naming the url), or None. Both backends take every transport of
+    flightapp.mavlink.url in MAVSDK's spelling; pymavlink's own (udpin:HOST:PORT) is refused for
+    MAVSDK, which would not understand it."""
+    from flightapp.mavlink.url import parse_url
+
+    try:
+        parse_url(url)
+    except ValueError as exc:
+        return str(exc)
+    if backend == "mavsdk" and not re.match(r"^[a-z]+://", url):
+        return (
+            f"{url!r} is not a MAVSDK connection url, which spells the scheme with '://' "
+            "(e.g. udpin://0.0.0.0:14540, tcpout://127.0.0.1:5760, serial:///dev/ttyACM0:57600)"
+        )
+    return None
 
 
 def off_bar_reason(d: float, length: float) -> str | None:

@@ -37,12 +37,10 @@ from flightapp.links.base import (
     LinkSettings,
     vision_covariance,
 )
-from flightapp.links.pymavlink_link import (
-    ATTITUDE_TARGET_IGNORE_BODY_RATES,
-    TELEMETRY_RATES_HZ,
-)
+from flightapp.links.pymavlink_link import ATTITUDE_TARGET_IGNORE_BODY_RATES
 from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
+from flightapp.mavlink.budget import TELEMETRY_RATES_HZ
 from flightapp.mavlink.modes import decode_param_value
 
 log = logging.getLogger(__name__)

@@ -36,6 +36,7 @@ from flightapp.links.base import (
 )
 from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
+from flightapp.mavlink.budget import TELEMETRY_RATES_HZ
 from flightapp.mavlink.datagram import parse_datagram
 from flightapp.mavlink.modes import (
     decode_param_value,
@@ -68,16 +69,6 @@ def _x25(buf: bytes) -> int:
 
 
 VISION_COVARIANCE = vision_covariance()
-
-# Telemetry flightapp asks for on connect: message id -> rate [Hz]
-TELEMETRY_RATES_HZ = {
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
-}
-
 
 class PymavlinkLink(CommandLongActions):
     def __init__(

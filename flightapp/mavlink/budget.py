@@ -1,14 +1,15 @@
 """What flightapp puts on a vehicle's link, message by message: the streams and their frame sizes
-from pymavlink's own message definitions (the input of flightapp.safety.bandwidth).
+(the input of flightapp.safety.bandwidth).
 
 A MAVLink 2 frame is a 10-byte header, the payload and a 2-byte CRC; signing adds 13 bytes (link
 id, 6-byte timestamp, 6-byte signature). MAVLink 2 trims a payload's trailing zero bytes, so the
-size with the full payload is the most a frame takes: the budget uses that.
+size with the full payload is the most a frame takes: the budget uses that. The payload sizes are
+pymavlink's (ardupilotmega dialect, extensions included), written out here because the budget is
+checked at load and `flightapp check` must not import pymavlink; tests/links/test_budget.py proves
+them against pymavlink's definitions and encoders.
 """
 
 from __future__ import annotations
-
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from flightapp.safety.bandwidth import Direction, Flow
 
@@ -16,13 +17,27 @@ V2_HEADER_BYTES = 10
 CRC_BYTES = 2
 SIGNATURE_BYTES = 13
 
+# message id -> (name, full payload length [B])
+MESSAGES: dict[int, tuple[str, int]] = {
+    0: ("HEARTBEAT", 9),
+    1: ("SYS_STATUS", 43),
+    30: ("ATTITUDE", 28),
+    32: ("LOCAL_POSITION_NED", 28),
+    82: ("SET_ATTITUDE_TARGET", 39),
+    102: ("VISION_POSITION_ESTIMATE", 117),
+    147: ("BATTERY_STATUS", 54),
+    245: ("EXTENDED_SYS_STATE", 2),
+}
+HEARTBEAT, SYS_STATUS, ATTITUDE, LOCAL_POSITION_NED = 0, 1, 30, 32
+SET_ATTITUDE_TARGET, VISION_POSITION_ESTIMATE, BATTERY_STATUS, EXTENDED_SYS_STATE = 82, 102, 147, 245
+
 # Telemetry flightapp asks for on connect (both backends): message id -> rate [Hz]
 TELEMETRY_RATES_HZ = {
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    ATTITUDE: 50.0,
+    LOCAL_POSITION_NED: 30.0,
+    EXTENDED_SYS_STATE: 5.0,
+    SYS_STATUS: 2.0,
+    BATTERY_STATUS: 1.0,
 }
 VISION_RATE_HZ = 30.0  # each vehicle's mocap pose to its autopilot (runtime.app's vision task)
 HEARTBEAT_RATE_HZ = 1.0  # both sides
@@ -30,12 +45,12 @@ HEARTBEAT_RATE_HZ = 1.0  # both sides
 
 def frame_bytes(msg_id: int, signed: bool) -> int:
     """The largest MAVLink 2 frame of a message (its full payload, extensions included)."""
-    payload = int(mavlink.mavlink_map[msg_id].unpacker.size)
+    payload = MESSAGES[msg_id][1]
     return V2_HEADER_BYTES + payload + CRC_BYTES + (SIGNATURE_BYTES if signed else 0)
 
 
-def _name(msg_id: int) -> str:
-    return str(mavlink.mavlink_map[msg_id].msgname)
+def _flow(msg_id: int, direction: Direction, rate_hz: float, signed: bool) -> Flow:
+    return Flow(MESSAGES[msg_id][0], direction, rate_hz, frame_bytes(msg_id, signed))
 
 
 def mission_flows(
@@ -45,19 +60,11 @@ def mission_flows(
     frame), vision forwarding and heartbeats up; the requested telemetry and a heartbeat down
     (a signed link is signed both ways). The vision task sends only new poses, so never more
     often than the mocap frames come."""
-    vision_rate_hz = min(vision_rate_hz, setpoint_rate_hz)
-    up = Direction.UP
-    down = Direction.DOWN
-    flows = [
-        Flow(_name(i), up, r, frame_bytes(i, signed))
-        for i, r in (
-            (mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, setpoint_rate_hz),
-            (mavlink.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE, vision_rate_hz),
-            (mavlink.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_RATE_HZ),
-        )
-    ]
-    flows.append(
-        Flow("HEARTBEAT", down, HEARTBEAT_RATE_HZ, frame_bytes(mavlink.MAVLINK_MSG_ID_HEARTBEAT, signed))
+    up, down = Direction.UP, Direction.DOWN
+    return (
+        _flow(SET_ATTITUDE_TARGET, up, setpoint_rate_hz, signed),
+        _flow(VISION_POSITION_ESTIMATE, up, min(vision_rate_hz, setpoint_rate_hz), signed),
+        _flow(HEARTBEAT, up, HEARTBEAT_RATE_HZ, signed),
+        _flow(HEARTBEAT, down, HEARTBEAT_RATE_HZ, signed),
+        *(_flow(i, down, r, signed) for i, r in TELEMETRY_RATES_HZ.items()),
     )
-    flows += [Flow(_name(i), down, r, frame_bytes(i, signed)) for i, r in TELEMETRY_RATES_HZ.items()]
-    return tuple(flows)

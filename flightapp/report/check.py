@@ -15,6 +15,7 @@ from flightapp.config.schema import GAIN_NAMES
 from flightapp.core.analysis import StabilityReport, Thresholds
 from flightapp.core.params import VehicleGains
 from flightapp.core.robust import RobustResult
+from flightapp.report.links import link_budget_table, links_json
 
 JSON_VERSION = 1
 
@@ -138,6 +139,7 @@ def check_json(
         },
         "failures": list(failures),
         "notes": list(report.notes),
+        "links": links_json(mission),  # the link budgets (flightapp.report.links)
     }
 
 
@@ -357,6 +359,8 @@ def render_check(
                 "n/a" if v is None else format_eigenvalues(v),
             )
         console.print(bt)
+
+    console.print(link_budget_table(mission))  # the links' bandwidth budgets
 
     console.print(
         f"asymmetry: [bold]{report.asymmetry}[/] - {_ASYMMETRY_TEXT.get(report.asymmetry, '')}"

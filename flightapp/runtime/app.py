@@ -51,6 +51,7 @@ from flightapp.log.records import (
     event_record,
     summary_record,
 )
+from flightapp.mavlink.budget import VISION_RATE_HZ
 from flightapp.mavlink.modes import Flavour
 from flightapp.mocap.receiver import MocapReceiver
 from flightapp.runtime import projections
@@ -84,7 +85,7 @@ class RuntimeOptions:
     control_rate_hz: float | None = None  # None: run at the mocap rate
     connect_timeout_s: float = 15.0
     mocap_timeout_s: float = 5.0
-    vision_rate_hz: float = 30.0
+    vision_rate_hz: float = VISION_RATE_HZ  # the link budget counts it (mavlink.budget)
     land_timeout_s: float = 30.0
     max_duration_s: float | None = None  # hard cap on the whole flight (SITL tests)
     confirm: Callable[[str], Awaitable[bool]] | None = None  # asks the operator; None: stdin prompt

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from flightapp.clock import Clock
 from flightapp.config.limits import limits_from_mission
+from flightapp.config.linkbudget import link_budgets
 from flightapp.config.loader import Mission
 from flightapp.core.analysis import analyze
 from flightapp.core.model import tension_at_equilibrium
@@ -24,6 +25,7 @@ from flightapp.mocap.wire import MocapFrame
 from flightapp.runtime.events import EventKind
 from flightapp.runtime.sequencer import SequencedVehicle
 from flightapp.safety import autopilot_params, preflight
+from flightapp.safety.bandwidth import check_budget
 
 MOCAP_RATE_WINDOW_S = 1.0  # preflight measures each body's mocap rate over this window
 
@@ -101,6 +103,8 @@ class Preflight:
             if st.attitude_ned is not None and all(r.passed for r in att if r.check == "heading"):
                 # within the limit: the measured offset is applied to the setpoints
                 offsets[i] = preflight.heading_offset(st.attitude_ned, est.vehicles[i].rotation)
+        # each link's bandwidth budget (flightapp.safety.bandwidth)
+        results += [check_budget(b) for b in link_budgets(self.mission.config)]
         ids = (self.vehicles[0].vid, self.vehicles[1].vid)
         results += preflight.check_geometry(est, self.params, ids, lim)
         static = tension_at_equilibrium(self.params)

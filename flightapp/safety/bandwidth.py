@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
+from flightapp.safety.preflight import CheckResult
+
 
 class Direction(Enum):
     UP = "up"  # ground station -> autopilot
@@ -71,3 +73,25 @@ class LinkBudget:
                     f"{top.rate_hz:g} Hz x {top.frame_bytes} B = {top.bytes_per_s:.0f} B/s"
                 )
         return out
+
+
+def check_budget(b: LinkBudget) -> CheckResult:
+    """The preflight's view of a budget: the larger direction's share against max_share (the load
+    already refused a link over it; preflight says what it flies with)."""
+    if b.capacity_bytes_per_s is None:
+        return CheckResult(
+            "link_budget", b.vehicle_id, True, None, b.max_share, "",
+            f"{b.vehicle_id}: link budget not checked ({b.capacity_source}); needs "
+            f"{b.need(Direction.UP):.0f} B/s up, {b.need(Direction.DOWN):.0f} B/s down",
+        )  # fmt: skip
+    share = max(b.share(d) or 0.0 for d in Direction)
+    problems = b.problems()
+    ok = not problems
+    msg = (
+        f"{b.vehicle_id}: link budget {b.need(Direction.UP):.0f} B/s up, "
+        f"{b.need(Direction.DOWN):.0f} B/s down of {b.capacity_bytes_per_s:.0f} B/s "
+        f"({b.capacity_source}): {100 * share:.0f} % (limit {100 * b.max_share:.0f} %)"
+        if ok
+        else f"{b.vehicle_id}: link budget: " + "; ".join(problems)
+    )
+    return CheckResult("link_budget", b.vehicle_id, ok, share, b.max_share, "", msg)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from flightapp.config import ConfigError, load_mission
 from flightapp.config.linkbudget import link_budgets
-from flightapp.mavlink.budget import SIGNATURE_BYTES, frame_bytes, mission_flows
+from flightapp.mavlink.budget import MESSAGES, SIGNATURE_BYTES, frame_bytes, mission_flows
 from flightapp.safety.bandwidth import Direction, LinkBudget
 from tests.config.helpers import PAPER_MISSION
 
@@ -32,6 +34,13 @@ def test_frame_sizes_are_the_encoders(signed: bool) -> None:
     assert len(vis.pack(mav)) == frame_bytes(mavlink.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE, signed)
     hb = mav.heartbeat_encode(6, 8, 0, 0, 4)
     assert len(hb.pack(mav)) == frame_bytes(mavlink.MAVLINK_MSG_ID_HEARTBEAT, signed)
+
+
+def test_message_table_is_pymavlinks() -> None:
+    for msg_id, (name, payload) in MESSAGES.items():
+        cls = mavlink.mavlink_map[msg_id]
+        assert cls.msgname == name
+        assert cls.unpacker.size == payload
 
 
 def test_signing_adds_13_bytes() -> None:
@@ -100,3 +109,47 @@ def test_configured_share_and_capacity_refuse_a_network_link() -> None:
             ["vehicles.tarot.link.url=serial:///dev/ttyUSB0:115200",
              "vehicles.tarot.link.max_link_share=0.5"],
         )
+
+
+def test_check_shows_the_budgets(capsys: pytest.CaptureFixture[str]) -> None:
+    from flightapp.cli import main
+
+    url = "vehicles.tarot.link.url=serial:///dev/ttyUSB0:115200"
+    assert main(["check", str(PAPER_MISSION), "--json", "--set", url]) == 0
+    links = json.loads(capsys.readouterr().out)["links"]
+    astec, tarot = links
+    assert astec["vehicle"] == "astec"
+    assert not astec["checked"]
+    assert tarot["capacity_bytes_per_s"] == 11520.0
+    assert tarot["fits"]
+    up = sum(f["rate_hz"] * f["frame_bytes"] for f in tarot["flows"] if f["direction"] == "up")
+    assert tarot["uplink_bytes_per_s"] == pytest.approx(up)
+    assert main(["check", str(PAPER_MISSION), "--set", url]) == 0
+    text = capsys.readouterr().out
+    assert "Link budgets" in text
+    assert "fits 80 %" in text
+
+
+def test_check_refuses_an_overloaded_link(capsys: pytest.CaptureFixture[str]) -> None:
+    from flightapp.cli import main
+
+    url = "vehicles.tarot.link.url=serial:///dev/ttyUSB0:57600"
+    assert main(["check", str(PAPER_MISSION), "--set", url]) == 2
+    assert "uplink needs" in capsys.readouterr().err
+
+
+def test_preflight_check_has_value_and_limit() -> None:
+    from flightapp.safety.bandwidth import check_budget
+
+    m = load_mission(PAPER_MISSION, ["vehicles.tarot.link.url=serial:///dev/ttyUSB0:115200"])
+    astec, tarot = (check_budget(b) for b in link_budgets(m.config))
+    assert astec.passed
+    assert astec.value is None
+    assert "not checked" in astec.message
+    assert tarot.passed
+    assert tarot.value == pytest.approx((100 * 51 + 30 * 129 + 21) / 11520.0)  # frames of 51, 129, 21 B
+    assert tarot.limit == 0.8
+    over = LinkBudget("v", "u", 5760.0, "57600 baud / 10", 0.8, mission_flows(100.0, False))
+    r = check_budget(over)
+    assert not r.passed
+    assert "uplink needs 8991 B/s" in r.message

@@ -86,6 +86,7 @@ class LinkCounters:
     rx_packets: int = 0
     rx_bad: int = 0  # CRC / framing / signature failures
     rx_foreign: int = 0  # from a system/component other than the configured autopilot
+    rx_lost: int = 0  # packets the autopilot sent that never arrived (gaps in its sequence)
     tx_setpoints: int = 0
     tx_vision: int = 0
     tx_commands: int = 0

@@ -1,4 +1,5 @@
-"""Vehicle link over raw MAVLink 2 with pymavlink's codec on an asyncio UDP endpoint.
+"""Vehicle link over raw MAVLink 2 with pymavlink's codec on an asyncio endpoint: UDP, TCP or a
+serial device (flightapp.mavlink.endpoint; reconnection is the endpoint's `maintain` task).
 
 Works with PX4 (OFFBOARD) and ArduCopter (GUIDED_NOGPS): setpoints are SET_ATTITUDE_TARGET with the
 body rates ignored (type_mask bits 0-2) and the normalized thrust. On ArduCopter the thrust is only
@@ -37,13 +38,14 @@ from flightapp.links.base import (
 from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
 from flightapp.mavlink.budget import TELEMETRY_RATES_HZ
-from flightapp.mavlink.datagram import parse_datagram
+from flightapp.mavlink.datagram import parse_datagram, parse_stream
+from flightapp.mavlink.endpoint import make_endpoint
 from flightapp.mavlink.modes import (
     decode_param_value,
 )
 from flightapp.mavlink.signing import check_signature_first, signing_timestamp
-from flightapp.mavlink.udp import UdpEndpoint
-from flightapp.mavlink.url import parse_udp_url
+from flightapp.mavlink.udp import EndpointStats
+from flightapp.mavlink.url import parse_url
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +99,9 @@ class PymavlinkLink(CommandLongActions):
             sg.timestamp = signing_timestamp(unix_time())
             sg.allow_unsigned_callback = None
             self._mav.check_signature = functools.partial(check_signature_first, self._mav)
-        self._ep = UdpEndpoint(parse_udp_url(settings.url), self._on_datagram)
+        self._ep = make_endpoint(parse_url(settings.url), self._on_datagram)
+        self._parse = parse_stream if self._ep.stream else parse_datagram
+        self._rx_seq: int | None = None  # the autopilot's last sequence number (gaps: losses)
         self._tracker = StatusTracker(
             settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
         )
@@ -108,7 +112,7 @@ class PymavlinkLink(CommandLongActions):
 
     # -- lifecycle -------------------------------------------------------------------------
     async def open(self) -> None:
-        """Bind the UDP endpoint now (idempotent), e.g. to learn an OS-chosen port before run()."""
+        """Bind the endpoint now (idempotent), e.g. to learn an OS-chosen port before run()."""
         if self._ep.is_open:
             return
         await self._ep.open()
@@ -116,20 +120,25 @@ class PymavlinkLink(CommandLongActions):
     async def run(self) -> None:
         await self.open()
         try:
-            while True:
-                self._send(
-                    self._mav.heartbeat_encode(
-                        mavlink.MAV_TYPE_GCS,
-                        mavlink.MAV_AUTOPILOT_INVALID,
-                        0,
-                        0,
-                        mavlink.MAV_STATE_ACTIVE,
-                    )
-                )
-                self._refresh_connected()
-                await self._clock.sleep(1.0)
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._ep.maintain(self._clock), name=f"{self.settings.vehicle_id}-ep")
+                tg.create_task(self._heartbeats(), name=f"{self.settings.vehicle_id}-hb")
         finally:
             self._ep.close()
+
+    async def _heartbeats(self) -> None:
+        while True:
+            self._send(
+                self._mav.heartbeat_encode(
+                    mavlink.MAV_TYPE_GCS,
+                    mavlink.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    mavlink.MAV_STATE_ACTIVE,
+                )
+            )
+            self._refresh_connected()
+            await self._clock.sleep(1.0)
 
     async def close(self) -> None:
         self._ep.close()
@@ -139,6 +148,15 @@ class PymavlinkLink(CommandLongActions):
     @property
     def local_port(self) -> int:
         return self._ep.local_port
+
+    def endpoint_stats(self) -> EndpointStats:
+        """Bytes each way, frames dropped at a full queue, (re)connections."""
+        return self._ep.stats
+
+    @property
+    def queue_bytes(self) -> int:
+        """What waits to be sent on the link now [B] (0 on UDP)."""
+        return self._ep.queue_bytes
 
     def status(self) -> AutopilotStatus:
         self._refresh_connected()
@@ -162,7 +180,7 @@ class PymavlinkLink(CommandLongActions):
     # -- receive ---------------------------------------------------------------------------
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         try:
-            msgs = parse_datagram(self._mav, data)
+            msgs = self._parse(self._mav, data)
         except Exception:
             self.counters.rx_bad += 1
             return
@@ -184,6 +202,10 @@ class PymavlinkLink(CommandLongActions):
             self.counters.rx_foreign += 1
             return
         self.counters.rx_packets += 1
+        seq = int(msg.get_seq())
+        if self._rx_seq is not None:
+            self.counters.rx_lost += (seq - self._rx_seq - 1) % 256  # the sequence's gaps
+        self._rx_seq = seq
         self._ep.follow(addr)
         if self._tlog is not None:
             self._tlog.write(self._unix_time(), bytes(msg.get_msgbuf()))

@@ -1,4 +1,5 @@
-"""Decoding one UDP datagram with pymavlink, for the flight links and the SITL mock autopilots."""
+"""Decoding MAVLink with pymavlink, for the flight links and the SITL mock autopilots: one UDP
+datagram (whole packets), or a chunk of a byte stream."""
 
 from __future__ import annotations
 
@@ -17,3 +18,13 @@ def parse_datagram(mav: Any, data: bytes) -> list[Any]:
     mav.buf_index = 0
     mav.expected_length = mavlink.HEADER_LEN_V1 + 2
     return mav.parse_buffer(data) or []
+
+
+def parse_stream(mav: Any, data: bytes) -> list[Any]:
+    """The messages completed by one chunk of a byte stream (TCP, serial): the parser keeps a
+    partial packet for the next chunk, and robust parsing skips garbage to the next start byte."""
+    out: list[Any] = []
+    msgs = mav.parse_buffer(data)
+    if msgs:
+        out.extend(msgs)
+    return out

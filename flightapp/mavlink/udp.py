@@ -11,10 +11,23 @@ import asyncio
 import logging
 import socket
 from collections.abc import Callable
+from dataclasses import dataclass
 
+from flightapp.clock import Clock
 from flightapp.mavlink.url import UdpUrl
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(slots=True)
+class EndpointStats:
+    """Traffic of one endpoint (UDP or a stream), for the link's throughput and drops."""
+
+    tx_bytes: int = 0
+    rx_bytes: int = 0
+    tx_dropped_queue: int = 0  # frames not sent: the outgoing queue was over its bound (streams)
+    connects: int = 0  # successful (re)connections (streams)
+    disconnects: int = 0
 
 
 class _Proto(asyncio.DatagramProtocol):
@@ -29,6 +42,10 @@ class _Proto(asyncio.DatagramProtocol):
 
 
 class UdpEndpoint:
+    stream = False  # each datagram holds whole packets
+    max_queue_bytes = 0
+    queue_bytes = 0  # sendto() never queues in user space
+
     def __init__(self, url: UdpUrl, on_datagram: Callable[[bytes, tuple[str, int]], None]) -> None:
         self.url = url
         self._on_datagram = on_datagram
@@ -37,6 +54,7 @@ class UdpEndpoint:
         self.send_errors = 0
         self.sent = 0
         self.received = 0
+        self.stats = EndpointStats()
 
     async def open(self) -> None:
         loop = asyncio.get_running_loop()
@@ -61,6 +79,7 @@ class UdpEndpoint:
 
     def _received(self, data: bytes, addr: tuple[str, int]) -> None:
         self.received += 1
+        self.stats.rx_bytes += len(data)
         self._on_datagram(data, addr)
 
     def send(self, data: bytes) -> bool:
@@ -73,7 +92,18 @@ class UdpEndpoint:
             log.debug("send to %s failed: %s", self.peer, exc)
             return False
         self.sent += 1
+        self.stats.tx_bytes += len(data)
         return True
+
+    @property
+    def connected(self) -> bool:
+        return self.is_open
+
+    async def maintain(self, clock: Clock) -> None:
+        """Nothing to reconnect on UDP: bind, then wait until cancelled."""
+        if not self.is_open:
+            await self.open()
+        await asyncio.Event().wait()
 
     def close(self) -> None:
         if self._transport is not None:

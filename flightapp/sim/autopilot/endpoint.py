@@ -18,7 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from flightapp.clock import Clock
-from flightapp.mavlink.datagram import parse_datagram
+from flightapp.mavlink.datagram import parse_datagram, parse_stream
 from flightapp.mavlink.signing import check_signature_first, signing_timestamp
 from flightapp.sim.autopilot import telemetry
 from flightapp.sim.autopilot.config import AutopilotConfig, Counters
@@ -35,6 +35,7 @@ from flightapp.sim.autopilot.setpoints import (
     decode_vision,
     finite,
 )
+from flightapp.sim.autopilot.stream_transport import PtySerialLink, TcpServerLink
 from flightapp.sim.autopilot.transport import Datagram, LinkConfig, UdpLink
 from flightapp.sim.autopilot.vehicle import Vehicle
 
@@ -52,9 +53,12 @@ _RESULT_COUNTER = {
 }
 
 
+AnyLink = UdpLink | TcpServerLink | PtySerialLink
+
+
 @dataclass(slots=True)
 class LinkState:
-    link: UdpLink
+    link: AnyLink
     tx: Any  # mavlink.MAVLink (encoder, seq, signing)
     rx: Any  # mavlink.MAVLink (parser)
     intervals: dict[int, float]
@@ -92,14 +96,18 @@ class Endpoint:
         self._drop_links: set[str] | None = None  # None: all links
 
     # ------------------------------------------------------------------ links
-    def make_link(self, cfg: LinkConfig) -> UdpLink:
+    def make_link(self, cfg: LinkConfig) -> AnyLink:
         """A link feeding this endpoint's receive queue (a full queue drops, counted)."""
+        if cfg.transport == "tcp":
+            return TcpServerLink(cfg, self.rx_queue, self._queue_full)
+        if cfg.transport == "pty":
+            return PtySerialLink(cfg, self.rx_queue, self._queue_full)
         return UdpLink(cfg, self.rx_queue, self._queue_full)
 
     def _queue_full(self) -> None:
         self.counters.rx_dropped_queue_full += 1
 
-    def add_link(self, index: int, link: UdpLink) -> None:
+    def add_link(self, index: int, link: AnyLink) -> None:
         tx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
         rx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
         rx.robust_parsing = True
@@ -219,10 +227,10 @@ class Endpoint:
             self.handle_datagram(dg.link, dg.data, dg.addr)
 
     def handle_datagram(self, link: str, data: bytes, addr: tuple[str, int]) -> None:
-        """Decode one datagram and handle its messages. Never raises."""
+        """Decode one datagram (or a chunk of a stream link) and handle its messages. Never raises."""
         ls = self.links[link]
         try:
-            msgs = parse_datagram(ls.rx, data)
+            msgs = (parse_stream if ls.link.stream else parse_datagram)(ls.rx, data)
         except Exception as exc:  # robust parsing should not raise; count if it does
             self.counters.rx_bad_data += 1
             log.debug("sys %d: undecodable datagram (%s)", self.sysid, exc)

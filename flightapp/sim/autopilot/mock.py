@@ -179,8 +179,9 @@ class MockAutopilot:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(ep.rx_loop(), name="ap-rx")
                 tg.create_task(self._control_loop(), name="ap-control")
-                for name in ep.links:
+                for name, ls in ep.links.items():
                     tg.create_task(ep.telemetry_loop(name), name=f"ap-tm-{name}")
+                    tg.create_task(ls.link.run(self.clock), name=f"ap-link-{name}")
         finally:
             self.port.command(ActuatorCommand(False, self.vehicle.last_cmd.attitude, 0.0))
             for ls in ep.links.values():

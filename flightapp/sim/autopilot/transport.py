@@ -1,4 +1,5 @@
-"""UDP transport of a mock autopilot: one asyncio datagram endpoint per link.
+"""UDP transport of a mock autopilot: one asyncio datagram endpoint per link (TCP and serial:
+stream_transport.py, behind the same interface).
 
 Like PX4's MAVLink UDP instances, each link binds a local port and sends to a configured remote
 (host, port); once a datagram arrives, replies go to the sender's address (the remote "follows"
@@ -12,6 +13,9 @@ import asyncio
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
+
+from flightapp.clock import Clock
 
 log = logging.getLogger(__name__)
 
@@ -25,6 +29,11 @@ class LinkConfig:
     bind_host: str = "127.0.0.1"
     follow_sender: bool = True  # reply to the address we last heard valid MAVLink from
     telemetry: bool = True  # stream telemetry on this link (False: only replies, e.g. vision in)
+    # udp (default); tcp: a server on bind_host:local_port (stream_transport.TcpServerLink);
+    # pty: a serial line whose far end is the symlink device_path (stream_transport.PtySerialLink)
+    transport: Literal["udp", "tcp", "pty"] = "udp"
+    device_path: str = ""
+    bytes_per_s: float | None = None  # pty: emulate a line of this capacity (baud / 10)
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,7 +56,12 @@ class _Protocol(asyncio.DatagramProtocol):
         log.debug("link %s: socket error %s", self._link.config.name, exc)
 
 
-class UdpLink:
+class LinkBase:
+    """What every transport of the mock shares: its config, the hand-over to the endpoint's
+    bounded receive queue, the counters. `_setup` is the transport's own state."""
+
+    stream = False  # True: bytes arrive split and joined (one parser per stream)
+
     def __init__(
         self,
         config: LinkConfig,
@@ -57,11 +71,37 @@ class UdpLink:
         self.config = config
         self._rx = rx_queue
         self._on_queue_full = on_queue_full
-        self._transport: asyncio.DatagramTransport | None = None
-        self.remote: tuple[str, int] = (config.remote_host, config.remote_port)
         self.heard_from: tuple[str, int] | None = None
         self.rx_dropped_queue_full = 0
         self.send_errors = 0
+        self.tx_bytes = 0
+        self.rx_bytes = 0
+        self._setup()
+
+    def _setup(self) -> None:
+        pass
+
+    def heard(self, addr: tuple[str, int]) -> None:
+        """A valid MAVLink packet came from addr."""
+        self.heard_from = addr
+
+    def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.rx_bytes += len(data)
+        try:
+            self._rx.put_nowait(Datagram(self.config.name, bytes(data), addr))
+        except asyncio.QueueFull:
+            self.rx_dropped_queue_full += 1
+            if self._on_queue_full is not None:
+                self._on_queue_full()
+
+    async def run(self, clock: Clock) -> None:
+        return  # nothing to pace or reconnect (the pty overrides)
+
+
+class UdpLink(LinkBase):
+    def _setup(self) -> None:
+        self._transport: asyncio.DatagramTransport | None = None
+        self.remote: tuple[str, int] = (self.config.remote_host, self.config.remote_port)
 
     async def open(self) -> None:
         loop = asyncio.get_running_loop()
@@ -81,14 +121,6 @@ class UdpLink:
         self.heard_from = addr
         if self.config.follow_sender:
             self.remote = addr
-
-    def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        try:
-            self._rx.put_nowait(Datagram(self.config.name, bytes(data), addr))
-        except asyncio.QueueFull:
-            self.rx_dropped_queue_full += 1
-            if self._on_queue_full is not None:
-                self._on_queue_full()
 
     def send(self, data: bytes) -> None:
         if self._transport is None or self._transport.is_closing():

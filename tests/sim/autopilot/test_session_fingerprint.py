@@ -50,7 +50,8 @@ ADDR = ("127.0.0.1", 5)
 class RecordingLink(UdpLink):
     """A link without a socket that records what is sent on it."""
 
-    def __init__(self, link: UdpLink, out: list[tuple[str, str]]) -> None:
+    def __init__(self, link: UdpLink | object, out: list[tuple[str, str]]) -> None:
+        assert isinstance(link, UdpLink)
         super().__init__(link.config, asyncio.Queue())  # receives nothing: fed by handle_datagram
         self._out = out
 

@@ -1,0 +1,225 @@
+"""Stream transports of a mock autopilot, behind UdpLink's small interface (open, send, heard,
+close, local_port, run): a TCP server (as ArduPilot SITL serves 5760, or mavlink-router) and a
+serial line on a pseudo-terminal pair (as a USB cable or a telemetry radio).
+
+The pty's far end is published as a symlink at `LinkConfig.device_path` (the app's
+serial://DEVICE), so that the device can vanish and come back like a USB device re-enumerating:
+`vanish(seconds)` closes the line and removes the symlink, then opens a new pty there.
+
+With `LinkConfig.bytes_per_s`, the pty emulates a slow line (a 57600-baud radio carries 5760 B/s):
+what the autopilot sends waits in a bounded transmit buffer drained at that rate (overflow: whole
+frames dropped, counted), and what the app sends is read at that rate only, so the app's side of
+the line backs up as a real one does. Saturation is then visible on both sides.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+from collections import deque
+
+from flightapp.clock import Clock
+from flightapp.mavlink.stream import TcpPeer, configure_raw
+from flightapp.sim.autopilot.transport import LinkBase
+
+log = logging.getLogger(__name__)
+
+RATE_TICK_S = 0.005  # the emulated line moves bytes in steps of this much time
+TX_BUFFER_BYTES = 2048  # a radio's / UART driver's transmit buffer
+MAX_FRAME_BYTES = 280  # the largest MAVLink 2 frame (255-byte payload, header, CRC, signature)
+
+
+class TcpServerLink(LinkBase):
+    """Listens on bind_host:local_port (0: OS-chosen); the newest client is the partner."""
+
+    stream = True
+
+    def _setup(self) -> None:
+        self._server: asyncio.Server | None = None
+        self._client: TcpPeer | None = None
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        self._server = await loop.create_server(
+            lambda: TcpPeer(self),
+            self.config.bind_host,
+            self.config.local_port,
+            reuse_address=True,
+        )
+
+    @property
+    def local_port(self) -> int:
+        if self._server is None:
+            raise RuntimeError("link not open")
+        return int(self._server.sockets[0].getsockname()[1])
+
+    def _tcp_data(self, data: bytes, peer: tuple[str, int]) -> None:
+        self.on_datagram(data, peer)
+
+    def _attach(self, proto: TcpPeer) -> None:
+        old, self._client = self._client, proto
+        if old is not None:
+            old.close()
+
+    def _detach(self, proto: TcpPeer, why: str) -> None:
+        if proto is self._client:
+            self._client = None
+
+    def send(self, data: bytes) -> None:
+        if self._client is not None and self._client.write(data):
+            self.tx_bytes += len(data)
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+        self._client = None
+        if self._server is not None:
+            self._server.close()
+            self._server = None
+
+
+# --------------------------------------------------------------------------------------- serial
+class PtySerialLink(LinkBase):
+    """A serial line on a pty pair; the app opens `config.device_path` (a symlink to the pty)."""
+
+    stream = True
+
+    def _setup(self) -> None:
+        if not self.config.device_path:
+            raise ValueError(f"link {self.config.name}: a pty link needs a device_path")
+        self.tx_dropped_rate = 0  # frames the emulated line had no room for
+        self._master: int | None = None
+        self._slave: int | None = None  # held, so the line stays up until the app opens it
+        self._tx: deque[bytes] = deque()
+        self._tx_bytes_queued = 0
+        self._back_at: float | None = None  # vanished until this time (clock)
+        self._vanish_request: float | None = None
+        self.vanished = 0
+
+    @property
+    def rate_limited(self) -> bool:
+        return self.config.bytes_per_s is not None
+
+    async def open(self) -> None:
+        self._create()
+
+    def _create(self) -> None:
+        master, slave = os.openpty()
+        os.set_blocking(master, False)
+        configure_raw(slave, 57600)  # raw before the app opens it: no echo of its frames
+        configure_raw(master, 57600)
+        self._master, self._slave = master, slave
+        path = self.config.device_path
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+        os.symlink(os.ttyname(slave), path)
+        if not self.rate_limited:
+            asyncio.get_running_loop().add_reader(master, self._readable)
+        log.info("link %s: serial line %s -> %s", self.config.name, path, os.ttyname(slave))
+
+    def _destroy(self) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.config.device_path)
+        m, s = self._master, self._slave
+        self._master = self._slave = None
+        self._tx.clear()
+        self._tx_bytes_queued = 0
+        if m is not None:
+            with contextlib.suppress(Exception):
+                asyncio.get_running_loop().remove_reader(m)
+            os.close(m)
+        if s is not None:
+            os.close(s)
+
+    @property
+    def local_port(self) -> int:
+        raise RuntimeError(f"link {self.config.name}: a serial line has no port")
+
+    def _readable(self) -> None:
+        if self._master is None:
+            return
+        try:
+            data = os.read(self._master, 4096)
+        except (BlockingIOError, OSError):
+            return  # EIO: nobody has the line open right now
+        if data:
+            self.on_datagram(data, ("serial", 0))
+
+    def send(self, data: bytes) -> None:
+        m = self._master
+        if m is None:
+            return
+        if self.rate_limited:
+            if self._tx_bytes_queued + len(data) > TX_BUFFER_BYTES:
+                self.tx_dropped_rate += 1
+                return
+            self._tx.append(data)
+            self._tx_bytes_queued += len(data)
+            return
+        try:
+            n = os.write(m, data)
+        except OSError:
+            self.send_errors += 1  # the app's side is full (not reading): a lost frame
+            return
+        self.tx_bytes += n
+
+    def vanish(self, seconds: float) -> None:
+        """The device disappears for `seconds` (clock time), then comes back (a new pty at the
+        same path, as a USB device re-enumerates)."""
+        self._vanish_request = seconds
+
+    async def run(self, clock: Clock) -> None:
+        """Vanish/return, and the rate emulation's pacing."""
+        budget_in = budget_out = 0.0
+        while True:
+            now = clock.now()
+            if self._vanish_request is not None:
+                self._back_at = now + self._vanish_request
+                self._vanish_request = None
+                self._destroy()
+                self.vanished += 1
+                log.info("link %s: serial device gone", self.config.name)
+            if self._back_at is not None and now >= self._back_at:
+                self._back_at = None
+                self._create()
+                log.info("link %s: serial device back", self.config.name)
+            rate = self.config.bytes_per_s
+            if rate is not None and self._master is not None:
+                # unused line time is not saved up (beyond what one frame needs)
+                cap = max(2 * rate * RATE_TICK_S, MAX_FRAME_BYTES)
+                budget_out = min(budget_out + rate * RATE_TICK_S, cap)
+                budget_in = min(budget_in + rate * RATE_TICK_S, cap)
+                budget_out = self._drain(budget_out)
+                budget_in = self._read_paced(budget_in)
+            await clock.sleep(RATE_TICK_S)
+
+    def _drain(self, budget: float) -> float:
+        """Write whole frames while the line's time allows (a frame is on the wire whole)."""
+        m = self._master
+        while m is not None and self._tx and len(self._tx[0]) <= budget:
+            frame = self._tx.popleft()
+            self._tx_bytes_queued -= len(frame)
+            budget -= len(frame)
+            try:
+                self.tx_bytes += os.write(m, frame)
+            except OSError:
+                self.send_errors += 1
+        return budget
+
+    def _read_paced(self, budget: float) -> float:
+        m = self._master
+        n = int(budget)
+        if m is None or n <= 0:
+            return budget
+        try:
+            data = os.read(m, n)
+        except (BlockingIOError, OSError):
+            return budget
+        if data:
+            self.on_datagram(data, ("serial", 0))
+        return budget - len(data)
+
+    def close(self) -> None:
+        self._destroy()

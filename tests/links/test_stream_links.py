@@ -1,0 +1,97 @@
+"""The pymavlink link over TCP and a serial line (a pty served by the mock autopilot): connect,
+acknowledged commands, setpoints through, and reconnection when the line goes and comes back."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flightapp.clock import WallClock
+from flightapp.flight.setpoints import AttitudeThrustSetpoint
+from flightapp.links.base import Backend, LinkSettings
+from flightapp.links.pymavlink_link import PymavlinkLink
+from flightapp.mavlink.modes import Flavour
+from flightapp.sim.autopilot import AutopilotConfig, LinkConfig, MockAutopilot
+from flightapp.sim.autopilot.stream_transport import PtySerialLink
+from flightapp.sim.free_vehicle import FreeVehicle
+
+pytestmark = [pytest.mark.asyncio, pytest.mark.timeout(60)]
+
+
+def _settings(url: str) -> LinkSettings:
+    return LinkSettings("v1", Backend.PYMAVLINK, Flavour.PX4, url, target_system=1)
+
+
+async def _exercise(ap: MockAutopilot, link: PymavlinkLink) -> None:
+    await link.wait_connected(5.0)
+    assert await link.read_param("COM_OF_LOSS_T") is not None
+    sp = AttitudeThrustSetpoint(np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, False, False)
+    n0 = ap.counters.rx_messages
+    for _ in range(20):
+        link.send_attitude_target(sp)
+        await asyncio.sleep(0.01)
+    await asyncio.sleep(0.2)
+    # every frame through the stream parser whole (and the autopilot took them as setpoints)
+    assert ap.counters.rx_messages - n0 >= 20
+    assert ap.attitude_target is not None
+    assert ap.attitude_target.thrust == pytest.approx(0.3)
+    assert ap.counters.rx_bad_data == 0
+    assert link.counters.rx_bad == 0
+
+
+async def test_tcp_link_connects_and_commands() -> None:
+    clock = WallClock()
+    cfg = AutopilotConfig("px4", links=[LinkConfig("api", 0, transport="tcp")])
+    async with MockAutopilot(cfg, FreeVehicle(), clock) as ap:
+        link = PymavlinkLink(_settings(f"tcpout://127.0.0.1:{ap.link_port('api')}"), clock)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(link.run())
+            await _exercise(ap, link)
+            assert link.endpoint_stats().connects == 1
+            task.cancel()
+
+
+async def test_tcp_client_retries_until_the_server_is_up() -> None:
+    """tcpout before the autopilot listens: the backoff retries (on the clock) until it does."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    clock = WallClock()
+    link = PymavlinkLink(_settings(f"tcpout://127.0.0.1:{port}"), clock)
+    async with asyncio.TaskGroup() as tg:
+        task = tg.create_task(link.run())
+        await asyncio.sleep(0.5)  # a few refused attempts
+        assert not link.status().connected
+        cfg = AutopilotConfig("px4", links=[LinkConfig("api", port, transport="tcp")])
+        async with MockAutopilot(cfg, FreeVehicle(), clock) as ap:
+            await _exercise(ap, link)
+        task.cancel()
+
+
+async def test_serial_link_through_a_pty_and_back_after_it_vanishes(tmp_path: Path) -> None:
+    clock = WallClock()
+    dev = tmp_path / "ttyMOCK0"
+    cfg = AutopilotConfig(
+        "px4", links=[LinkConfig("api", 0, transport="pty", device_path=str(dev))]
+    )
+    async with MockAutopilot(cfg, FreeVehicle(), clock) as ap:
+        link = PymavlinkLink(_settings(f"serial://{dev}:921600"), clock)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(link.run())
+            await _exercise(ap, link)
+            line = ap.endpoint.links["api"].link
+            assert isinstance(line, PtySerialLink)
+            line.vanish(1.0)
+            await asyncio.sleep(0.3)
+            assert not dev.exists()
+            assert link.endpoint_stats().disconnects == 1
+            await asyncio.sleep(2.5)  # back after 1 s; the link reopens it within 0.2 s
+            assert link.status().connected
+            assert link.endpoint_stats().connects == 2
+            await _exercise(ap, link)
+            task.cancel()

@@ -410,3 +410,11 @@ class SerialEndpoint(_StreamEndpoint):
                 os.close(fd)
         self.connected = False
         self._opened = False
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on `host` right now, chosen by the OS (for a server that must be named
+    before it listens; a race with other binders remains, as with free_udp_port)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])

@@ -150,6 +150,16 @@ async def fly(
     link_settings(mission, None, opts.backends, keys)
     inbox = inbox or CommandInbox()
     log_path = default_log_path(mission, opts.log_dir)
+    served = None
+    if opts.sim:  # each vehicle's link in its mission's transport: UDP, TCP or a pty serial line
+        from flightapp.sim.autopilot.serving import serve_sim_links
+        from flightapp.sim.world import mission_api_ports
+
+        api_ports = (free_udp_port(), free_udp_port()) if opts.auto_ports else mission_api_ports(mission)
+        try:
+            served = serve_sim_links(mission, api_ports, log_path.with_suffix(""), opts.auto_ports)
+        except ValueError as exc:
+            raise LaunchError(str(exc)) from None
     from flightapp.mocap.adapters import MocapConfigError, make_mocap_source, mocap_labels
 
     system, adapter = mocap_labels(mission)
@@ -184,13 +194,9 @@ async def fly(
         log.info(line)
     world = None
     urls = None
-    if opts.sim:
-        from flightapp.sim.world import SimWorld, mission_api_ports
+    if served is not None:
+        from flightapp.sim.world import SimWorld
 
-        if opts.auto_ports:
-            api_ports = (free_udp_port(), free_udp_port())
-        else:
-            api_ports = mission_api_ports(mission)
         gcs_port = free_udp_port() if opts.auto_ports else 14550
         world = SimWorld(
             mission,
@@ -200,10 +206,11 @@ async def fly(
             mocap_target=("127.0.0.1", mocap_port),
             signing_keys=keys,
             mocap_sink=sim_mocap.sink if sim_mocap is not None else None,
+            api_links=(served[0].config, served[1].config),
         )
         if sim_mocap is not None:
             log.info("sim mocap: %s", sim_mocap.describe)
-        urls = (f"udpin://127.0.0.1:{api_ports[0]}", f"udpin://127.0.0.1:{api_ports[1]}")
+        urls = (served[0].app_url, served[1].app_url)
     settings = link_settings(mission, urls, opts.backends, keys)
     links = (make_link(settings[0], clock, tlogs[0]), make_link(settings[1], clock, tlogs[1]))
     rt_opts = opts.runtime

@@ -83,10 +83,14 @@ class SimEndpoints:
 def mission_api_ports(mission: Mission) -> tuple[int, int]:
     """The UDP ports the mission's links listen on: where each mock autopilot sends its API link
     (PX4 SITL: 14540 + i)."""
-    from flightapp.mavlink.url import parse_udp_url
+    from flightapp.mavlink.url import UdpUrl, parse_url
 
-    vs = mission.config.vehicles
-    return parse_udp_url(vs[0].link.url).port, parse_udp_url(vs[1].link.url).port
+    ports = [14540 + i for i in (0, 1)]  # a TCP or serial vehicle does not use its UDP port
+    for i, v in enumerate(mission.config.vehicles):
+        url = parse_url(v.link.url)
+        if isinstance(url, UdpUrl):
+            ports[i] = url.port
+    return ports[0], ports[1]
 
 
 class SimWorld:
@@ -102,7 +106,10 @@ class SimWorld:
         k_r_actual: tuple[float, float] | None = None,
         signing_keys: tuple[bytes | None, bytes | None] = (None, None),
         mocap_sink: FrameSink | None = None,
+        api_links: tuple[LinkConfig, LinkConfig] | None = None,
     ) -> None:
+        """api_links: each autopilot's offboard-API link (autopilot.serving: TCP, a pty line);
+        default UDP to api_ports."""
         self.mission = mission
         self.clock = clock
         cfg = mission.config
@@ -176,7 +183,7 @@ class SimWorld:
                 system_id=v.link.system_id,
                 component_id=v.link.component_id,
                 links=[
-                    LinkConfig("api", 0, remote_port=api_ports[i]),
+                    api_links[i] if api_links else LinkConfig("api", 0, remote_port=api_ports[i]),
                     LinkConfig("gcs", 0, remote_port=gcs_port),
                 ],
                 params=params_override,

@@ -1,0 +1,75 @@
+"""How the SITL serves each vehicle's offboard-API link in the transport its mission names, and the
+URL the app then connects with (so `flightapp fly --sim` flies through TCP or a serial line too):
+
+- udpin/udpout: the mock sends to the app's UDP port (PX4 SITL's layout), as before;
+- tcpout://HOST:PORT: the mock is the TCP server (as ArduPilot SITL on 5760 or mavlink-router),
+  on PORT, or on a free port with auto_ports; the app connects to 127.0.0.1;
+- serial://DEVICE:BAUD: the mock opens a pty pair and publishes its far end as a symlink
+  PREFIX.tty-VEHICLE (beside the flight's log; the mission's DEVICE is real hardware: never
+  touched; the mock removes the symlink when it stops); the line carries BAUD / 10
+  bytes per second (or the link's capacity_bytes_per_s), emulated, so saturation is visible.
+A mission listening on TCP (tcpin) would need the autopilot to connect out: not served (yet).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from flightapp.config.loader import Mission
+from flightapp.mavlink.stream import free_tcp_port
+from flightapp.mavlink.url import SerialUrl, TcpUrl, parse_url
+from flightapp.sim.autopilot.transport import LinkConfig
+
+
+@dataclass(frozen=True, slots=True)
+class ServedLink:
+    config: LinkConfig  # the mock's "api" link
+    app_url: str  # what the app connects with
+
+
+def serve_api_link(
+    url: str,
+    vehicle_id: str,
+    udp_api_port: int,
+    device_prefix: Path,
+    auto_ports: bool,
+    capacity_bytes_per_s: float | None = None,
+) -> ServedLink:
+    """The mock's API link for a mission url; ValueError naming the vehicle if not servable."""
+    parsed = parse_url(url)
+    if isinstance(parsed, TcpUrl):
+        if parsed.mode == "in":
+            raise ValueError(
+                f"vehicle {vehicle_id}: {url}: the SITL autopilot serves TCP as a server (as "
+                "ArduPilot SITL does on 5760); write tcpout://127.0.0.1:PORT for --sim"
+            )
+        port = free_tcp_port() if auto_ports else parsed.port
+        return ServedLink(
+            LinkConfig("api", port, transport="tcp"), f"tcpout://127.0.0.1:{port}"
+        )
+    if isinstance(parsed, SerialUrl):
+        path = Path(f"{device_prefix}.tty-{vehicle_id}")
+        rate = capacity_bytes_per_s if capacity_bytes_per_s is not None else parsed.bytes_per_s
+        return ServedLink(
+            LinkConfig("api", 0, transport="pty", device_path=str(path), bytes_per_s=rate),
+            f"serial://{path}:{parsed.baud}",
+        )
+    return ServedLink(
+        LinkConfig("api", 0, remote_port=udp_api_port), f"udpin://127.0.0.1:{udp_api_port}"
+    )
+
+
+def serve_sim_links(
+    mission: Mission, udp_api_ports: tuple[int, int], device_prefix: Path, auto_ports: bool
+) -> tuple[ServedLink, ServedLink]:
+    """Both vehicles' API links for `fly --sim`; ValueError naming the vehicle if one cannot be
+    served."""
+    vs = mission.config.vehicles
+    out = [
+        serve_api_link(
+            v.link.url, v.id, udp_api_ports[i], device_prefix, auto_ports, v.link.capacity_bytes_per_s
+        )
+        for i, v in enumerate(vs)
+    ]
+    return out[0], out[1]

@@ -1,0 +1,47 @@
+"""Issue 19: the whole stack flies through TCP and a serial line (a pty served by the mock
+autopilot, at its baud rate's bytes per second), for both backends."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from tests.sitl.flights import fly_sitl
+
+pytestmark = pytest.mark.sitl
+
+# vehicle 0 over TCP (the SITL serves it, as ArduPilot SITL does on 5760), vehicle 1 over a serial
+# line; short hover: the point is the transports, the tracking has its own tests
+TRANSPORTS = [
+    "vehicles[0].link.url=tcpout://127.0.0.1:5760",
+    "vehicles[1].link.url=serial:///dev/ttyACM0:921600",
+    "plan.steps[0].goto.duration=5.0",
+]
+
+
+def _assert_hovered_and_landed(s) -> None:  # type: ignore[no-untyped-def]
+    assert s.completed, s.abort_reason
+    assert not s.aborted
+    assert "both vehicles disarmed" in [e.text for e in s.events]
+    assert s.bar_pos_err_final_m is not None
+    assert s.bar_pos_err_final_m < 0.05
+    assert s.sim is not None
+    assert s.sim.safe, s.sim
+
+
+@pytest.mark.timeout(300)
+def test_pymavlink_hovers_through_tcp_and_serial(tmp_path: Path) -> None:
+    over = ["vehicles[0].link.backend=pymavlink", "vehicles[1].link.backend=pymavlink"]
+    s = fly_sitl("hover.yaml", tmp_path, [*over, *TRANSPORTS], speed=math.inf)
+    _assert_hovered_and_landed(s)
+    assert not list(tmp_path.glob("*.tty-*"))  # the pty's symlink is gone with the world
+
+
+@pytest.mark.realtime
+@pytest.mark.timeout(200)
+def test_mavsdk_hovers_through_tcp_and_serial(tmp_path: Path) -> None:
+    over = ["vehicles[0].link.backend=mavsdk", "vehicles[1].link.backend=mavsdk"]
+    s = fly_sitl("hover.yaml", tmp_path, [*over, *TRANSPORTS], speed=1.0)
+    _assert_hovered_and_landed(s)

@@ -39,6 +39,7 @@ FaultKind = Literal[
     "mocap_latency",  # mocap: every frame arrives `delay` seconds later (target 'mocap')
     "mocap_jitter",  # mocap: arrival times jitter with std `delay` seconds (target 'mocap')
     "cable_break",  # physics: the vehicle's cable breaks
+    "link_vanish",  # the API link's serial device vanishes for `duration`, then returns (USB)
 ]
 _VEHICLE_FAULTS = (
     "drop_link",
@@ -47,6 +48,7 @@ _VEHICLE_FAULTS = (
     "pilot_takeover",
     "reboot",
     "cable_break",
+    "link_vanish",
 )
 
 _STREAM_FAULTS = ("mocap_latency", "mocap_jitter")

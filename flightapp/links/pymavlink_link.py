@@ -101,6 +101,7 @@ class PymavlinkLink(CommandLongActions):
             self._mav.check_signature = functools.partial(check_signature_first, self._mav)
         self._ep = make_endpoint(parse_url(settings.url), self._on_datagram)
         self._parse = parse_stream if self._ep.stream else parse_datagram
+        self._ep.on_up = self._reconnected
         self._rx_seq: int | None = None  # the autopilot's last sequence number (gaps: losses)
         self._tracker = StatusTracker(
             settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
@@ -126,17 +127,23 @@ class PymavlinkLink(CommandLongActions):
         finally:
             self._ep.close()
 
+    def _reconnected(self) -> None:
+        """A stream came (back) up: ask for a HEARTBEAT now rather than wait up to a second for
+        the autopilot's next one (a short USB drop-out then costs no link-lost verdict), and our
+        own, so its GCS-loss timer restarts at once."""
+        self._send_heartbeat()
+        self._send_command(mavlink.MAV_CMD_REQUEST_MESSAGE, float(mavlink.MAVLINK_MSG_ID_HEARTBEAT))
+
+    def _send_heartbeat(self) -> None:
+        self._send(
+            self._mav.heartbeat_encode(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+            )
+        )
+
     async def _heartbeats(self) -> None:
         while True:
-            self._send(
-                self._mav.heartbeat_encode(
-                    mavlink.MAV_TYPE_GCS,
-                    mavlink.MAV_AUTOPILOT_INVALID,
-                    0,
-                    0,
-                    mavlink.MAV_STATE_ACTIVE,
-                )
-            )
+            self._send_heartbeat()
             self._refresh_connected()
             await self._clock.sleep(1.0)
 

@@ -38,6 +38,7 @@ class LinkEndpoint(Protocol):
         ...
 
     stats: EndpointStats
+    on_up: Callable[[], None] | None  # a stream's (re)connection (not called for UDP)
 
     async def open(self) -> None: ...
 

@@ -11,7 +11,7 @@ it is dropped and counted, so a slow line never accumulates stale setpoints. A p
 is finished before anything else is sent (the peer's parser would otherwise lose sync).
 
 Reconnection waits on the injected clock: TCP out retries with a doubling backoff (0.1 s to 2 s);
-a serial device that vanishes (USB re-enumeration, a radio unplugged) is reopened every 0.2 s until
+a serial device that vanishes (USB re-enumeration, a radio unplugged) is reopened every 0.1 s until
 it is back. While it is gone no HEARTBEAT arrives, so the supervisor sees a lost link, exactly as
 for UDP.
 """
@@ -39,7 +39,7 @@ log = logging.getLogger(__name__)
 OnData = Callable[[bytes, tuple[str, int]], None]
 
 TCP_BACKOFF_S = (0.1, 2.0)  # first retry, longest wait
-SERIAL_RETRY_S = 0.2
+SERIAL_RETRY_S = 0.1  # a missing device costs one failed open() per retry
 TCP_SNDBUF = 16384  # a small kernel send buffer: stale frames must not wait in it on a slow network
 
 
@@ -58,6 +58,7 @@ class _StreamEndpoint:
         self._lost = asyncio.Event()
         self.connected = False
         self._opened = False
+        self.on_up: Callable[[], None] | None = None  # called (soon) after each (re)connection
 
     async def open(self) -> None:
         """Nothing to connect yet: maintain() does (the peer may not be there yet)."""
@@ -86,6 +87,8 @@ class _StreamEndpoint:
         self.connected = True
         self.stats.connects += 1
         self._lost.clear()
+        if self.on_up is not None:
+            asyncio.get_running_loop().call_soon(self.on_up)
 
     @property
     def queue_bytes(self) -> int:

@@ -45,6 +45,7 @@ class UdpEndpoint:
     stream = False  # each datagram holds whole packets
     max_queue_bytes = 0
     queue_bytes = 0  # sendto() never queues in user space
+    on_up: Callable[[], None] | None = None  # never called: UDP has no connection
 
     def __init__(self, url: UdpUrl, on_datagram: Callable[[bytes, tuple[str, int]], None]) -> None:
         self.url = url

@@ -31,6 +31,7 @@ from flightapp.sim.autopilot import (
     Reboot,
     RefuseArming,
     RejectOffboard,
+    VanishLink,
 )
 from flightapp.sim.mocap_emitter import EmitterConfig, MocapEmitter
 from flightapp.sim.mocap_servers.base import FrameSink
@@ -306,6 +307,9 @@ class SimWorld:
             return None
         if f.kind == "reboot":
             ap.inject(Reboot(duration_s=f.duration))
+            return None
+        if f.kind == "link_vanish":
+            ap.inject(VanishLink(duration_s=f.duration))
             return None
         fault: Fault
         if f.kind == "refuse_arming":

@@ -9,6 +9,7 @@ from flightapp.sim.autopilot.faults import (
     Reboot,
     RefuseArming,
     RejectOffboard,
+    VanishLink,
     fault_from_dict,
 )
 from flightapp.sim.autopilot.mock import MockAutopilot
@@ -26,6 +27,7 @@ __all__ = [
     "Reboot",
     "RefuseArming",
     "RejectOffboard",
+    "VanishLink",
     "ardupilot_sitl_links",
     "fault_from_dict",
     "px4_sitl_links",

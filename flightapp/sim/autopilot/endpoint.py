@@ -22,7 +22,7 @@ from flightapp.mavlink.datagram import parse_datagram, parse_stream
 from flightapp.mavlink.signing import check_signature_first, signing_timestamp
 from flightapp.sim.autopilot import telemetry
 from flightapp.sim.autopilot.config import AutopilotConfig, Counters
-from flightapp.sim.autopilot.faults import DropLink
+from flightapp.sim.autopilot.faults import DropLink, VanishLink
 from flightapp.sim.autopilot.params import ParamEncoding, decode_value, encode_value
 from flightapp.sim.autopilot.setpoints import (
     AttitudeTarget,
@@ -35,8 +35,8 @@ from flightapp.sim.autopilot.setpoints import (
     decode_vision,
     finite,
 )
-from flightapp.sim.autopilot.stream_transport import PtySerialLink, TcpServerLink
-from flightapp.sim.autopilot.transport import Datagram, LinkConfig, UdpLink
+from flightapp.sim.autopilot.stream_transport import AnyLink, PtySerialLink, make_transport
+from flightapp.sim.autopilot.transport import Datagram, LinkConfig
 from flightapp.sim.autopilot.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
@@ -51,9 +51,6 @@ _RESULT_COUNTER = {
     M.MAV_RESULT_UNSUPPORTED: "cmd_unsupported",
     M.MAV_RESULT_TEMPORARILY_REJECTED: "cmd_temporarily_rejected",
 }
-
-
-AnyLink = UdpLink | TcpServerLink | PtySerialLink
 
 
 @dataclass(slots=True)
@@ -98,11 +95,7 @@ class Endpoint:
     # ------------------------------------------------------------------ links
     def make_link(self, cfg: LinkConfig) -> AnyLink:
         """A link feeding this endpoint's receive queue (a full queue drops, counted)."""
-        if cfg.transport == "tcp":
-            return TcpServerLink(cfg, self.rx_queue, self._queue_full)
-        if cfg.transport == "pty":
-            return PtySerialLink(cfg, self.rx_queue, self._queue_full)
-        return UdpLink(cfg, self.rx_queue, self._queue_full)
+        return make_transport(cfg, self.rx_queue, self._queue_full)
 
     def _queue_full(self) -> None:
         self.counters.rx_dropped_queue_full += 1
@@ -156,6 +149,16 @@ class Endpoint:
             self.drop_in_until = until
         if fault.direction in ("out", "both"):
             self.drop_out_until = until
+
+    def vanish(self, fault: VanishLink) -> None:
+        ls = self.links.get(fault.link)
+        if ls is None:
+            raise ValueError(f"sys {self.sysid}: no link {fault.link!r} to vanish")
+        seconds = math.inf if fault.duration_s is None else fault.duration_s
+        if isinstance(ls.link, PtySerialLink):
+            ls.link.vanish(seconds)
+        else:  # a network link cannot unplug: its traffic stops both ways
+            self.drop(DropLink("both", fault.link, fault.duration_s))
 
     def clear_drops(self) -> None:
         self.drop_in_until = self.drop_out_until = -math.inf

@@ -45,7 +45,16 @@ class Reboot:
     duration_s: float | None = None  # None: AutopilotConfig.reboot_duration_s
 
 
-Fault = DropLink | RefuseArming | RejectOffboard | PilotTakeover | Reboot
+@dataclass(frozen=True, slots=True)
+class VanishLink:
+    """The link's device is gone for duration_s, then back (a serial line: the pty and its path
+    vanish and return, as a USB device re-enumerates; UDP or TCP: all traffic dropped)."""
+
+    link: str = "api"
+    duration_s: float | None = None  # None: gone for good
+
+
+Fault = DropLink | RefuseArming | RejectOffboard | PilotTakeover | Reboot | VanishLink
 
 _KINDS: dict[str, type[Any]] = {
     "drop_link": DropLink,
@@ -53,6 +62,7 @@ _KINDS: dict[str, type[Any]] = {
     "reject_offboard": RejectOffboard,
     "pilot_takeover": PilotTakeover,
     "reboot": Reboot,
+    "link_vanish": VanishLink,
 }
 
 

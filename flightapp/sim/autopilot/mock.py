@@ -30,6 +30,7 @@ from flightapp.sim.autopilot.faults import (
     Reboot,
     RefuseArming,
     RejectOffboard,
+    VanishLink,
 )
 from flightapp.sim.autopilot.flavour import Flavour, Mode
 from flightapp.sim.autopilot.params import ParamStore
@@ -215,6 +216,8 @@ class MockAutopilot:
             self.vehicle.pilot_takeover()
         elif isinstance(fault, Reboot):
             self.reboot(fault.duration_s)
+        elif isinstance(fault, VanishLink):
+            self.endpoint.vanish(fault)
         else:  # pragma: no cover - exhaustive
             raise TypeError(f"unknown fault {fault!r}")
         log.info("sys %d: fault injected: %s", self.sysid, fault)

@@ -19,10 +19,11 @@ import contextlib
 import logging
 import os
 from collections import deque
+from collections.abc import Callable
 
 from flightapp.clock import Clock
 from flightapp.mavlink.stream import TcpPeer, configure_raw
-from flightapp.sim.autopilot.transport import LinkBase
+from flightapp.sim.autopilot.transport import Datagram, LinkBase, LinkConfig, UdpLink
 
 log = logging.getLogger(__name__)
 
@@ -223,3 +224,19 @@ class PtySerialLink(LinkBase):
 
     def close(self) -> None:
         self._destroy()
+
+
+AnyLink = UdpLink | TcpServerLink | PtySerialLink
+
+
+def make_transport(
+    cfg: LinkConfig,
+    rx_queue: asyncio.Queue[Datagram],
+    on_queue_full: Callable[[], None] | None = None,
+) -> AnyLink:
+    """The link of `cfg.transport`, feeding the endpoint's bounded receive queue."""
+    if cfg.transport == "tcp":
+        return TcpServerLink(cfg, rx_queue, on_queue_full)
+    if cfg.transport == "pty":
+        return PtySerialLink(cfg, rx_queue, on_queue_full)
+    return UdpLink(cfg, rx_queue, on_queue_full)

@@ -166,6 +166,12 @@ class PtySerialLink(LinkBase):
             return
         self.tx_bytes += n
 
+    def line_noise(self, data: bytes) -> None:
+        """Raw bytes onto the line towards the app, past the framing (tests: a noisy line)."""
+        if self._master is not None:
+            with contextlib.suppress(OSError):
+                os.write(self._master, data)
+
     def vanish(self, seconds: float) -> None:
         """The device disappears for `seconds` (clock time), then comes back (a new pty at the
         same path, as a USB device re-enumerates)."""

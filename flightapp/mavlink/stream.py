@@ -290,6 +290,9 @@ class SerialEndpoint(_StreamEndpoint):
         self.url = url
         self._fd: int | None = None
         self._pending = b""  # the rest of a partly written frame
+        self._clock: Clock | None = None  # maintain()'s
+        self._backlog = 0.0  # [B] the line's own queue, modelled at baud / 10 (queue_bytes)
+        self._backlog_t = 0.0
         self._warned_missing = False
 
     def __str__(self) -> str:
@@ -356,7 +359,18 @@ class SerialEndpoint(_StreamEndpoint):
     def queue_bytes(self) -> int:
         if self._fd is None:
             return 0
-        return len(self._pending) + _outq(self._fd)
+        # the kernel's count where the driver keeps one, and at least what a line of this baud
+        # rate cannot have sent yet (a pty or a driver that reports 0; a radio that buffers)
+        return len(self._pending) + max(_outq(self._fd), int(self._line_backlog()))
+
+    def _line_backlog(self) -> float:
+        """Bytes written that the line, at baud / 10 B/s, cannot have sent yet."""
+        if self._clock is None:
+            return 0.0
+        now = self._clock.now()
+        self._backlog = max(0.0, self._backlog - (now - self._backlog_t) * self.url.bytes_per_s)
+        self._backlog_t = now
+        return self._backlog
 
     def _write(self, data: bytes) -> bool:
         fd = self._fd
@@ -374,6 +388,8 @@ class SerialEndpoint(_StreamEndpoint):
                 self._drop_fd(f"write: {exc}")
             self.send_errors += 1
             return False
+        self._line_backlog()
+        self._backlog += len(data)
         if n < len(data):
             self._pending = data[n:]
             asyncio.get_running_loop().add_writer(fd, self._flush)
@@ -396,6 +412,7 @@ class SerialEndpoint(_StreamEndpoint):
 
     async def maintain(self, clock: Clock) -> None:
         self._opened = True
+        self._clock = clock
         while True:
             if self._fd is None and not self._try_open():
                 await clock.sleep(SERIAL_RETRY_S)

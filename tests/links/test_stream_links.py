@@ -95,3 +95,46 @@ async def test_serial_link_through_a_pty_and_back_after_it_vanishes(tmp_path: Pa
             assert link.endpoint_stats().connects == 2
             await _exercise(ap, link)
             task.cancel()
+
+
+async def test_a_saturated_serial_line_drops_stale_frames_not_queues_them(tmp_path: Path) -> None:
+    """A 57600-baud line (5760 B/s, emulated) offered the paper mission's uplink (100 Hz
+    SET_ATTITUDE_TARGET + 30 Hz vision, 8991 B/s by the budget): the line carries what it can,
+    the rest is dropped at the sender and counted; what waits never grows past its bound."""
+    clock = WallClock()
+    dev = tmp_path / "ttyRADIO"
+    cfg = AutopilotConfig(
+        "px4",
+        links=[LinkConfig("api", 0, transport="pty", device_path=str(dev), bytes_per_s=5760.0)],
+    )
+    async with MockAutopilot(cfg, FreeVehicle(), clock) as ap:
+        link = PymavlinkLink(_settings(f"serial://{dev}:57600"), clock)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(link.run())
+            await link.wait_connected(5.0)
+            line = ap.endpoint.links["api"].link
+            rx0, stats = line.rx_bytes, link.endpoint_stats()
+            tx0, drop0 = stats.tx_bytes, stats.tx_dropped_queue
+            sp = AttitudeThrustSetpoint(np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, False, False)
+            t0, queue_max = clock.now(), 0
+            for k in range(300):  # 3 s at 100 Hz
+                link.send_attitude_target(sp)
+                if k % 3 == 0:
+                    link.send_vision(np.zeros(3), (0.0, 0.0, 0.0))
+                queue_max = max(queue_max, link.queue_bytes)
+                await asyncio.sleep(0.01)
+            dt = clock.now() - t0
+            offered = (300 * 51 + 100 * 129) / dt  # [B/s] the frames' sizes (budget: 51, 129 B)
+            carried = (line.rx_bytes - rx0) / dt
+            sent = (stats.tx_bytes - tx0) / dt
+            dropped = stats.tx_dropped_queue - drop0
+            print(f"offered {offered:.0f} B/s, sent {sent:.0f}, carried {carried:.0f}, "
+                  f"dropped {dropped} frames, queue max {queue_max} B")
+            assert offered > 5760.0  # the test saturates the line (a slow host offers less)
+            assert carried <= 5760.0 * 1.1, carried  # the line's rate, give or take a tick
+            assert carried >= 5760.0 * 0.85, carried  # and it is used
+            assert sent <= 5760.0 * 1.1 + link._ep.max_queue_bytes / dt, sent
+            assert dropped > 0  # the excess dropped at the sender, counted
+            assert queue_max <= link._ep.max_queue_bytes, queue_max  # never more waits
+            task.cancel()
+

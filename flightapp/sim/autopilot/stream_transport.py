@@ -180,8 +180,10 @@ class PtySerialLink(LinkBase):
     async def run(self, clock: Clock) -> None:
         """Vanish/return, and the rate emulation's pacing."""
         budget_in = budget_out = 0.0
+        last = clock.now()
         while True:
             now = clock.now()
+            elapsed, last = now - last, now
             if self._vanish_request is not None:
                 self._back_at = now + self._vanish_request
                 self._vanish_request = None
@@ -194,10 +196,12 @@ class PtySerialLink(LinkBase):
                 log.info("link %s: serial device back", self.config.name)
             rate = self.config.bytes_per_s
             if rate is not None and self._master is not None:
-                # unused line time is not saved up (beyond what one frame needs)
-                cap = max(2 * rate * RATE_TICK_S, MAX_FRAME_BYTES)
-                budget_out = min(budget_out + rate * RATE_TICK_S, cap)
-                budget_in = min(budget_in + rate * RATE_TICK_S, cap)
+                # the line's time since the last step (a late step moves more), but unused
+                # line time is not saved up beyond what one frame needs
+                gain = rate * elapsed
+                cap = gain + MAX_FRAME_BYTES
+                budget_out = min(budget_out + gain, cap)
+                budget_in = min(budget_in + gain, cap)
                 budget_out = self._drain(budget_out)
                 budget_in = self._read_paced(budget_in)
             await clock.sleep(RATE_TICK_S)

@@ -38,6 +38,7 @@ class LinkEndpoint(Protocol):
         ...
 
     stats: EndpointStats
+    max_queue_bytes: int  # a frame that would make queue_bytes exceed this is dropped (streams)
     on_up: Callable[[], None] | None  # a stream's (re)connection (not called for UDP)
 
     async def open(self) -> None: ...

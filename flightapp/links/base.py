@@ -10,7 +10,7 @@ Delivery guarantees, stated in the names:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Protocol
 
@@ -92,11 +92,35 @@ class LinkCounters:
     tx_commands: int = 0
 
 
+@dataclass(frozen=True, slots=True)
+class LinkTraffic:
+    """What a link carried, for the summary: throughput, losses both ways, queueing. None: the
+    backend does not know (MAVSDK owns its transport)."""
+
+    vehicle_id: str
+    url: str
+    rx_packets: int
+    rx_bad: int
+    rx_lost: int | None  # gaps in the autopilot's sequence numbers (frames it sent, never here)
+    tx_setpoints: int
+    tx_bytes: int | None
+    rx_bytes: int | None
+    tx_dropped_queue: int | None  # frames not sent: the outgoing queue was over its bound
+    queue_bytes: int | None  # waiting to be sent when asked
+    connects: int | None  # (re)connections of a stream (TCP, serial)
+    disconnects: int | None
+
+    def as_json(self) -> dict[str, object]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
 class VehicleLink(Protocol):
     settings: LinkSettings
     counters: LinkCounters
 
     def status(self) -> AutopilotStatus: ...
+
+    def traffic(self) -> LinkTraffic: ...
 
     async def run(self) -> None:
         """The link's own work (receive, heartbeats); runs until cancelled."""

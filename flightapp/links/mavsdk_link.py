@@ -35,6 +35,7 @@ from flightapp.links.base import (
     LinkCounters,
     LinkError,
     LinkSettings,
+    LinkTraffic,
     vision_covariance,
 )
 from flightapp.links.pymavlink_link import ATTITUDE_TARGET_IGNORE_BODY_RATES
@@ -110,6 +111,14 @@ class MavsdkLink(CommandLongActions):
     async def close(self) -> None:
         if self._tlog is not None:
             self._tlog.flush()
+
+    def traffic(self) -> LinkTraffic:
+        """MAVSDK owns the transport: only what passed through flightapp is known."""
+        c = self.counters
+        return LinkTraffic(
+            self.settings.vehicle_id, self.settings.url, c.rx_packets, c.rx_bad, None,
+            c.tx_setpoints, None, None, None, None, None, None,
+        )  # fmt: skip
 
     def status(self) -> AutopilotStatus:
         if not self._tracker.refresh(self._clock.now()):

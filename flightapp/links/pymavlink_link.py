@@ -33,6 +33,7 @@ from flightapp.links.base import (
     LinkCounters,
     LinkError,
     LinkSettings,
+    LinkTraffic,
     vision_covariance,
 )
 from flightapp.links.status import StatusTracker
@@ -155,6 +156,14 @@ class PymavlinkLink(CommandLongActions):
     @property
     def local_port(self) -> int:
         return self._ep.local_port
+
+    def traffic(self) -> LinkTraffic:
+        c, e = self.counters, self._ep.stats
+        return LinkTraffic(
+            self.settings.vehicle_id, self.settings.url, c.rx_packets, c.rx_bad, c.rx_lost,
+            c.tx_setpoints, e.tx_bytes, e.rx_bytes, e.tx_dropped_queue, self._ep.queue_bytes,
+            e.connects, e.disconnects,
+        )  # fmt: skip
 
     def endpoint_stats(self) -> EndpointStats:
         """Bytes each way, frames dropped at a full queue, (re)connections."""

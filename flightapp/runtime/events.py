@@ -8,6 +8,7 @@ from enum import Enum
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the product does not import the simulator at run time
+    from flightapp.links.base import LinkTraffic
     from flightapp.mocap.receiver import MocapSummary
     from flightapp.sim.truth import SimOutcome
 
@@ -82,6 +83,7 @@ class FlightSummary:
     log: str | None
     sim: SimOutcome | None = None  # SITL only: the world's ground truth at the end
     mocap: MocapSummary | None = None  # the system, the adapter that received the frames, counts
+    links: tuple[LinkTraffic, ...] = ()  # what each vehicle's link carried (docs/links.md)
 
     def as_json(self) -> dict[str, object]:
         doc: dict[str, object] = {
@@ -99,6 +101,8 @@ class FlightSummary:
         }
         if self.mocap is not None:
             doc["mocap"] = self.mocap.as_json()
+        if self.links:
+            doc["links"] = [lt.as_json() for lt in self.links]
         if self.sim is not None:
             doc["sim"] = self.sim.as_json()
         return doc

@@ -168,4 +168,5 @@ def summary(
         events=tuple(events),
         log=log,
         mocap=mocap,
+        links=tuple(v.link.traffic() for v in vehicles),
     )

@@ -37,6 +37,19 @@ def test_pymavlink_hovers_through_tcp_and_serial(tmp_path: Path) -> None:
     s = fly_sitl("hover.yaml", tmp_path, [*over, *TRANSPORTS], speed=math.inf)
     _assert_hovered_and_landed(s)
     assert not list(tmp_path.glob("*.tty-*"))  # the pty's symlink is gone with the world
+    # the summary says what each link carried: both streams connected once, nothing lost or
+    # dropped on the loopback and the 921600-baud line (92 kB/s for the mission's 9 kB/s)
+    tcp, serial = s.links
+    assert tcp.url.startswith("tcpout://")
+    assert serial.url.startswith("serial://")
+    for lt in (tcp, serial):
+        assert lt.connects == 1
+        assert lt.disconnects == 0
+        assert lt.rx_lost == 0
+        assert lt.tx_dropped_queue == 0
+        assert lt.tx_bytes is not None
+        assert lt.tx_bytes >= 51 * lt.tx_setpoints  # every setpoint's frame went out
+    assert "links" in s.as_json()
 
 
 @pytest.mark.realtime

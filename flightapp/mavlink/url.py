@@ -95,7 +95,7 @@ def _parse_tcp(url: str, scheme: str) -> TcpUrl:
         port = parts.port
     except ValueError as exc:
         raise ValueError(f"bad port in connection URL {url!r}") from exc
-    if port is None or port == 0:
+    if port is None or (port == 0 and scheme == "tcpout"):  # tcpin :0 = an OS-chosen port
         raise ValueError(f"connection URL {url!r} has no port")
     host = parts.hostname or ""
     if scheme == "tcpout" and not host:

@@ -138,3 +138,31 @@ async def test_a_saturated_serial_line_drops_stale_frames_not_queues_them(tmp_pa
             assert queue_max <= link._ep.max_queue_bytes, queue_max  # never more waits
             task.cancel()
 
+
+
+async def test_tcpin_serves_the_newest_client() -> None:
+    """tcpin: flightapp listens (a companion computer's router connects to it); a second client
+    replaces the first, whose connection is closed."""
+    from pymavlink.dialects.v20 import ardupilotmega as M
+
+    clock = WallClock()
+    link = PymavlinkLink(_settings("tcpin://127.0.0.1:0"), clock)
+    await link.open()
+    port = link.local_port
+    enc = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    hb = bytes(enc.heartbeat_encode(2, 12, 0, 0, 3).pack(enc))
+    async with asyncio.TaskGroup() as tg:
+        task = tg.create_task(link.run())
+        r1, w1 = await asyncio.open_connection("127.0.0.1", port)
+        w1.write(hb)
+        await link.wait_connected(5.0)
+        assert await asyncio.wait_for(r1.read(1), 3.0)  # our HEARTBEAT comes back to it
+        r2, w2 = await asyncio.open_connection("127.0.0.1", port)
+        w2.write(hb)
+        await asyncio.sleep(0.2)
+        assert await asyncio.wait_for(r1.read(), 3.0) is not None  # closed: read to EOF
+        assert r1.at_eof()
+        assert link.endpoint_stats().connects == 2
+        w1.close()
+        w2.close()
+        task.cancel()

@@ -162,6 +162,7 @@ async def test_tcpin_serves_the_newest_client() -> None:
         await asyncio.sleep(0.2)
         assert await asyncio.wait_for(r1.read(), 3.0) is not None  # closed: read to EOF
         assert r1.at_eof()
+        assert await asyncio.wait_for(r2.read(1), 3.0)  # the link now talks to the new client
         assert link.endpoint_stats().connects == 2
         w1.close()
         w2.close()

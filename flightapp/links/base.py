@@ -76,6 +76,9 @@ class AutopilotStatus:
     attitude_time: float | None = None
     position_ned: tuple[float, float, float] | None = None  # the autopilot's own estimate [m]
     statustexts: tuple[str, ...] = ()
+    # the link's own judgement, like `connected`: the share of recent setpoints dropped at its
+    # outgoing queue's bound (a saturated link; supervisor rule link_saturated)
+    link_tx_drop_fraction: float = 0.0
 
     def heartbeat_age(self, now: float) -> float:
         return float("inf") if self.last_heartbeat is None else now - self.last_heartbeat

@@ -18,6 +18,7 @@ import logging
 import struct
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -51,6 +52,7 @@ from flightapp.mavlink.url import parse_url
 log = logging.getLogger(__name__)
 
 ATTITUDE_TARGET_IGNORE_BODY_RATES = 0b0000_0111
+SETPOINT_DROP_EMA = 0.05  # weight of each setpoint in the dropped share (about 20 frames)
 
 # SET_ATTITUDE_TARGET packed directly (send_attitude_target), with pymavlink's own definitions
 _SAT_ID = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
@@ -104,6 +106,7 @@ class PymavlinkLink(CommandLongActions):
         self._parse = parse_stream if self._ep.stream else parse_datagram
         self._ep.on_up = self._reconnected
         self._rx_seq: int | None = None  # the autopilot's last sequence number (gaps: losses)
+        self._drop_ema = 0.0  # share of recent setpoints dropped at the queue bound (~20 frames)
         self._tracker = StatusTracker(
             settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
         )
@@ -176,7 +179,10 @@ class PymavlinkLink(CommandLongActions):
 
     def status(self) -> AutopilotStatus:
         self._refresh_connected()
-        return self._tracker.status
+        st = self._tracker.status
+        if self._drop_ema > 1e-3:
+            return replace(st, link_tx_drop_fraction=self._drop_ema)
+        return st
 
     def _refresh_connected(self) -> None:
         if not self._tracker.refresh(self._clock.now()):
@@ -329,7 +335,11 @@ class PymavlinkLink(CommandLongActions):
         self.counters.tx_setpoints += 1
         buf = self._pack_attitude_target(self._time_boot_ms(), q0, q1, q2, q3, float(sp.thrust))
         self._mav.seq = (self._mav.seq + 1) % 256
+        stats = self._ep.stats
+        dropped_before = stats.tx_dropped_queue
         self._ep.send(buf)
+        dropped = 1.0 if stats.tx_dropped_queue != dropped_before else 0.0
+        self._drop_ema += SETPOINT_DROP_EMA * (dropped - self._drop_ema)
         if self._tlog is not None:
             self._tlog.write(self._unix_time(), buf)
 

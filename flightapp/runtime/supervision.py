@@ -66,6 +66,7 @@ def observe(
         vobs.append(
             VehicleObs(
                 link_age_s=ls.heartbeat_age(now),
+                link_drop_fraction=ls.link_tx_drop_fraction,
                 armed=ls.armed,
                 in_attitude_mode=ls.in_attitude_mode,
                 attitude_mode_seen=attitude_mode_seen[i],

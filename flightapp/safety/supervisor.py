@@ -66,6 +66,8 @@ class Limits:
     thrust_limit_land_s: float = 2.0  # a vehicle at its thrust limit this long: land
     hold_timeout_s: float = 60.0  # a HOLD no operator answers: land
     in_flight_height_m: float = 0.3  # a vehicle higher than this above its take-off spot is flying
+    link_saturated_fraction: float = 0.1  # setpoints dropped at the link's queue bound: saturated
+    link_saturated_s: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,6 +87,7 @@ class VehicleObs:
         10.0  # above its take-off spot [m]: an autopilot may disarm a vehicle that landed
     )
     thrust_limited: bool = False  # its setpoint asks for more than its maximum thrust
+    link_drop_fraction: float = 0.0  # recent setpoints dropped at the link's queue bound (share)
 
 
 @dataclass(frozen=True, slots=True)
@@ -206,6 +209,17 @@ RULES: tuple[Rule, ...] = (
             else None
         ),
         "a vehicle silent for link_lost_s",
+    ),
+    Rule(
+        "link_saturated",
+        Response.AUTOLAND,
+        lambda lim: lim.link_saturated_s,
+        _in_flight(
+            lambda v, lim: v.link_drop_fraction > lim.link_saturated_fraction,
+            "link saturated (setpoints dropped at its queue bound)",
+        ),
+        "a vehicle's link drops more than link_saturated_fraction of its setpoints (its outgoing "
+        "queue full: the link cannot carry the control) for link_saturated_s",
     ),
     Rule(
         "left_attitude_mode",

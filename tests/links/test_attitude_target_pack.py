@@ -16,6 +16,7 @@ from flightapp.flight.setpoints import AttitudeThrustSetpoint
 from flightapp.links.base import Backend, LinkSettings
 from flightapp.links.pymavlink_link import ATTITUDE_TARGET_IGNORE_BODY_RATES, PymavlinkLink
 from flightapp.mavlink.modes import Flavour
+from flightapp.mavlink.udp import EndpointStats
 
 KEY = bytes(range(32))
 
@@ -40,6 +41,7 @@ def _setpoint(q: list[float], thrust: float) -> AttitudeThrustSetpoint:
 class _Capture:
     def __init__(self) -> None:
         self.sent: list[bytes] = []
+        self.stats = EndpointStats()  # the link reads its drop count around each setpoint
 
     def send(self, data: bytes) -> bool:
         self.sent.append(bytes(data))

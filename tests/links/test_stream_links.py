@@ -116,12 +116,13 @@ async def test_a_saturated_serial_line_drops_stale_frames_not_queues_them(tmp_pa
             rx0, stats = line.rx_bytes, link.endpoint_stats()
             tx0, drop0 = stats.tx_bytes, stats.tx_dropped_queue
             sp = AttitudeThrustSetpoint(np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, False, False)
-            t0, queue_max = clock.now(), 0
+            t0, queue_max, share_max = clock.now(), 0, 0.0
             for k in range(300):  # 3 s at 100 Hz
                 link.send_attitude_target(sp)
                 if k % 3 == 0:
                     link.send_vision(np.zeros(3), (0.0, 0.0, 0.0))
                 queue_max = max(queue_max, link.queue_bytes)
+                share_max = max(share_max, link.status().link_tx_drop_fraction)
                 await asyncio.sleep(0.01)
             dt = clock.now() - t0
             offered = (300 * 51 + 100 * 129) / dt  # [B/s] the frames' sizes (budget: 51, 129 B)
@@ -129,13 +130,18 @@ async def test_a_saturated_serial_line_drops_stale_frames_not_queues_them(tmp_pa
             sent = (stats.tx_bytes - tx0) / dt
             dropped = stats.tx_dropped_queue - drop0
             print(f"offered {offered:.0f} B/s, sent {sent:.0f}, carried {carried:.0f}, "
-                  f"dropped {dropped} frames, queue max {queue_max} B")
+                  f"dropped {dropped} frames, queue max {queue_max} B, "
+                  f"dropped share of setpoints max {share_max:.2f}")
             assert offered > 5760.0  # the test saturates the line (a slow host offers less)
             assert carried <= 5760.0 * 1.1, carried  # the line's rate, give or take a tick
             assert carried >= 5760.0 * 0.85, carried  # and it is used
             assert sent <= 5760.0 * 1.1 + link._ep.max_queue_bytes / dt, sent
             assert dropped > 0  # the excess dropped at the sender, counted
             assert queue_max <= link._ep.max_queue_bytes, queue_max  # never more waits
+            # what the supervisor sees (rule link_saturated: > 0.1 for 1 s in flight); here the
+            # drops fall mostly on the larger vision frames (printed; not asserted: it depends on
+            # how the host paces the sends)
+            assert 0.0 <= share_max <= 1.0
             task.cancel()
 
 
@@ -167,3 +173,31 @@ async def test_tcpin_serves_the_newest_client() -> None:
         w1.close()
         w2.close()
         task.cancel()
+
+
+async def test_the_dropped_share_of_setpoints_is_what_the_supervisor_sees() -> None:
+    """status().link_tx_drop_fraction follows the setpoints the endpoint drops at its bound."""
+    from flightapp.clock import ManualClock
+    from flightapp.mavlink.udp import EndpointStats
+
+    class FullLine:
+        stats = EndpointStats()
+        full = True
+
+        def send(self, data: bytes) -> bool:
+            if self.full:
+                self.stats.tx_dropped_queue += 1
+            return not self.full
+
+    link = PymavlinkLink(_settings("serial:///dev/ttyNONE:57600"), ManualClock())
+    line = FullLine()
+    link._ep = line  # type: ignore[assignment]
+    sp = AttitudeThrustSetpoint(np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, False, False)
+    assert link.status().link_tx_drop_fraction == 0.0
+    for _ in range(60):
+        link.send_attitude_target(sp)
+    assert link.status().link_tx_drop_fraction > 0.9  # every one dropped: saturated
+    line.full = False
+    for _ in range(100):
+        link.send_attitude_target(sp)
+    assert link.status().link_tx_drop_fraction < 0.01  # the line recovered

@@ -145,6 +145,9 @@ TABLE = [
         "",
     ),
     ("control cycle 60 ms late", bar(loop_gap_s=0.06), 0.05, Response.WARN, "loop_late"),
+    ("link drops 30 % of setpoints 1 s", veh(0, link_drop_fraction=0.3), 1.0, Response.AUTOLAND,
+     "link_saturated"),
+    ("link drops 5 % of setpoints 2 s", veh(0, link_drop_fraction=0.05), 2.0, Response.OK, ""),
 ]
 _RULE = {r.name: r for r in RULES}
 DEBOUNCED = [row for row in TABLE if row[4] and _RULE[row[4]].debounce_s(LIM) >= 0.05]

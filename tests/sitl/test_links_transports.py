@@ -58,3 +58,26 @@ def test_mavsdk_hovers_through_tcp_and_serial(tmp_path: Path) -> None:
     over = ["vehicles[0].link.backend=mavsdk", "vehicles[1].link.backend=mavsdk"]
     s = fly_sitl("hover.yaml", tmp_path, [*over, *TRANSPORTS], speed=1.0)
     _assert_hovered_and_landed(s)
+
+
+@pytest.mark.timeout(300)
+def test_a_57600_baud_line_flies_the_rate_that_fits(tmp_path: Path) -> None:
+    """The paper's 100 Hz over 57600 baud is refused at load (tests/links/test_budget.py); at
+    25 Hz it fits (78 % of 5760 B/s up) and the hover flies through the emulated line."""
+    from flightapp.config import ConfigError
+
+    radio = ["vehicles[1].link.url=serial:///dev/ttyUSB0:57600", "plan.steps[0].goto.duration=8.0"]
+    over = ["vehicles[0].link.backend=pymavlink", "vehicles[1].link.backend=pymavlink", *radio]
+    with pytest.raises(ConfigError, match="uplink needs 8991 B/s"):
+        fly_sitl("hover.yaml", tmp_path, over, speed=math.inf)
+    s = fly_sitl(
+        "hover.yaml", tmp_path, [*over, "mocap={system: sim, rate_hz: 25.0}"], speed=math.inf
+    )
+    _assert_hovered_and_landed(s)
+    serial = s.links[1]
+    assert serial.url.endswith(":57600")
+    assert serial.connects == 1
+    assert serial.rx_lost == 0
+    # a frame or two may meet a full queue (a vision frame behind a setpoint); never a pile-up
+    assert serial.tx_dropped_queue is not None
+    assert serial.tx_dropped_queue <= 0.01 * serial.tx_setpoints

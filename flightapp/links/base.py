@@ -10,7 +10,7 @@ Delivery guarantees, stated in the names:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Protocol
 
@@ -76,6 +76,9 @@ class AutopilotStatus:
     attitude_time: float | None = None
     position_ned: tuple[float, float, float] | None = None  # the autopilot's own estimate [m]
     statustexts: tuple[str, ...] = ()
+    # the link's own judgement, like `connected`: the share of recent setpoints dropped at its
+    # outgoing queue's bound (a saturated link; supervisor rule link_saturated)
+    link_tx_drop_fraction: float = 0.0
 
     def heartbeat_age(self, now: float) -> float:
         return float("inf") if self.last_heartbeat is None else now - self.last_heartbeat
@@ -86,9 +89,32 @@ class LinkCounters:
     rx_packets: int = 0
     rx_bad: int = 0  # CRC / framing / signature failures
     rx_foreign: int = 0  # from a system/component other than the configured autopilot
+    rx_lost: int = 0  # packets the autopilot sent that never arrived (gaps in its sequence)
     tx_setpoints: int = 0
     tx_vision: int = 0
     tx_commands: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class LinkTraffic:
+    """What a link carried, for the summary: throughput, losses both ways, queueing. None: the
+    backend does not know (MAVSDK owns its transport)."""
+
+    vehicle_id: str
+    url: str
+    rx_packets: int
+    rx_bad: int
+    rx_lost: int | None  # gaps in the autopilot's sequence numbers (frames it sent, never here)
+    tx_setpoints: int
+    tx_bytes: int | None
+    rx_bytes: int | None
+    tx_dropped_queue: int | None  # frames not sent: the outgoing queue was over its bound
+    queue_bytes: int | None  # waiting to be sent when asked
+    connects: int | None  # (re)connections of a stream (TCP, serial)
+    disconnects: int | None
+
+    def as_json(self) -> dict[str, object]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 class VehicleLink(Protocol):
@@ -96,6 +122,8 @@ class VehicleLink(Protocol):
     counters: LinkCounters
 
     def status(self) -> AutopilotStatus: ...
+
+    def traffic(self) -> LinkTraffic: ...
 
     async def run(self) -> None:
         """The link's own work (receive, heartbeats); runs until cancelled."""

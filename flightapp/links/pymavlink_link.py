@@ -1,4 +1,5 @@
-"""Vehicle link over raw MAVLink 2 with pymavlink's codec on an asyncio UDP endpoint.
+"""Vehicle link over raw MAVLink 2 with pymavlink's codec on an asyncio endpoint: UDP, TCP or a
+serial device (flightapp.mavlink.endpoint; reconnection is the endpoint's `maintain` task).
 
 Works with PX4 (OFFBOARD) and ArduCopter (GUIDED_NOGPS): setpoints are SET_ATTITUDE_TARGET with the
 body rates ignored (type_mask bits 0-2) and the normalized thrust. On ArduCopter the thrust is only
@@ -17,6 +18,7 @@ import logging
 import struct
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -32,21 +34,25 @@ from flightapp.links.base import (
     LinkCounters,
     LinkError,
     LinkSettings,
+    LinkTraffic,
     vision_covariance,
 )
 from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
-from flightapp.mavlink.datagram import parse_datagram
+from flightapp.mavlink.budget import TELEMETRY_RATES_HZ
+from flightapp.mavlink.datagram import parse_datagram, parse_stream
+from flightapp.mavlink.endpoint import make_endpoint
 from flightapp.mavlink.modes import (
     decode_param_value,
 )
 from flightapp.mavlink.signing import check_signature_first, signing_timestamp
-from flightapp.mavlink.udp import UdpEndpoint
-from flightapp.mavlink.url import parse_udp_url
+from flightapp.mavlink.udp import EndpointStats
+from flightapp.mavlink.url import parse_url
 
 log = logging.getLogger(__name__)
 
 ATTITUDE_TARGET_IGNORE_BODY_RATES = 0b0000_0111
+SETPOINT_DROP_EMA = 0.05  # weight of each setpoint in the dropped share (about 20 frames)
 
 # SET_ATTITUDE_TARGET packed directly (send_attitude_target), with pymavlink's own definitions
 _SAT_ID = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
@@ -68,16 +74,6 @@ def _x25(buf: bytes) -> int:
 
 
 VISION_COVARIANCE = vision_covariance()
-
-# Telemetry flightapp asks for on connect: message id -> rate [Hz]
-TELEMETRY_RATES_HZ = {
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
-}
-
 
 class PymavlinkLink(CommandLongActions):
     def __init__(
@@ -106,7 +102,11 @@ class PymavlinkLink(CommandLongActions):
             sg.timestamp = signing_timestamp(unix_time())
             sg.allow_unsigned_callback = None
             self._mav.check_signature = functools.partial(check_signature_first, self._mav)
-        self._ep = UdpEndpoint(parse_udp_url(settings.url), self._on_datagram)
+        self._ep = make_endpoint(parse_url(settings.url), self._on_datagram)
+        self._parse = parse_stream if self._ep.stream else parse_datagram
+        self._ep.on_up = self._reconnected
+        self._rx_seq: int | None = None  # the autopilot's last sequence number (gaps: losses)
+        self._drop_ema = 0.0  # share of recent setpoints dropped at the queue bound (~20 frames)
         self._tracker = StatusTracker(
             settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
         )
@@ -117,7 +117,7 @@ class PymavlinkLink(CommandLongActions):
 
     # -- lifecycle -------------------------------------------------------------------------
     async def open(self) -> None:
-        """Bind the UDP endpoint now (idempotent), e.g. to learn an OS-chosen port before run()."""
+        """Bind the endpoint now (idempotent), e.g. to learn an OS-chosen port before run()."""
         if self._ep.is_open:
             return
         await self._ep.open()
@@ -125,20 +125,31 @@ class PymavlinkLink(CommandLongActions):
     async def run(self) -> None:
         await self.open()
         try:
-            while True:
-                self._send(
-                    self._mav.heartbeat_encode(
-                        mavlink.MAV_TYPE_GCS,
-                        mavlink.MAV_AUTOPILOT_INVALID,
-                        0,
-                        0,
-                        mavlink.MAV_STATE_ACTIVE,
-                    )
-                )
-                self._refresh_connected()
-                await self._clock.sleep(1.0)
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._ep.maintain(self._clock), name=f"{self.settings.vehicle_id}-ep")
+                tg.create_task(self._heartbeats(), name=f"{self.settings.vehicle_id}-hb")
         finally:
             self._ep.close()
+
+    def _reconnected(self) -> None:
+        """A stream came (back) up: ask for a HEARTBEAT now rather than wait up to a second for
+        the autopilot's next one (a short USB drop-out then costs no link-lost verdict), and our
+        own, so its GCS-loss timer restarts at once."""
+        self._send_heartbeat()
+        self._send_command(mavlink.MAV_CMD_REQUEST_MESSAGE, float(mavlink.MAVLINK_MSG_ID_HEARTBEAT))
+
+    def _send_heartbeat(self) -> None:
+        self._send(
+            self._mav.heartbeat_encode(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+            )
+        )
+
+    async def _heartbeats(self) -> None:
+        while True:
+            self._send_heartbeat()
+            self._refresh_connected()
+            await self._clock.sleep(1.0)
 
     async def close(self) -> None:
         self._ep.close()
@@ -149,9 +160,29 @@ class PymavlinkLink(CommandLongActions):
     def local_port(self) -> int:
         return self._ep.local_port
 
+    def traffic(self) -> LinkTraffic:
+        c, e = self.counters, self._ep.stats
+        return LinkTraffic(
+            self.settings.vehicle_id, self.settings.url, c.rx_packets, c.rx_bad, c.rx_lost,
+            c.tx_setpoints, e.tx_bytes, e.rx_bytes, e.tx_dropped_queue, self._ep.queue_bytes,
+            e.connects, e.disconnects,
+        )  # fmt: skip
+
+    def endpoint_stats(self) -> EndpointStats:
+        """Bytes each way, frames dropped at a full queue, (re)connections."""
+        return self._ep.stats
+
+    @property
+    def queue_bytes(self) -> int:
+        """What waits to be sent on the link now [B] (0 on UDP)."""
+        return self._ep.queue_bytes
+
     def status(self) -> AutopilotStatus:
         self._refresh_connected()
-        return self._tracker.status
+        st = self._tracker.status
+        if self._drop_ema > 1e-3:
+            return replace(st, link_tx_drop_fraction=self._drop_ema)
+        return st
 
     def _refresh_connected(self) -> None:
         if not self._tracker.refresh(self._clock.now()):
@@ -171,7 +202,7 @@ class PymavlinkLink(CommandLongActions):
     # -- receive ---------------------------------------------------------------------------
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         try:
-            msgs = parse_datagram(self._mav, data)
+            msgs = self._parse(self._mav, data)
         except Exception:
             self.counters.rx_bad += 1
             return
@@ -193,6 +224,10 @@ class PymavlinkLink(CommandLongActions):
             self.counters.rx_foreign += 1
             return
         self.counters.rx_packets += 1
+        seq = int(msg.get_seq())
+        if self._rx_seq is not None:
+            self.counters.rx_lost += (seq - self._rx_seq - 1) % 256  # the sequence's gaps
+        self._rx_seq = seq
         self._ep.follow(addr)
         if self._tlog is not None:
             self._tlog.write(self._unix_time(), bytes(msg.get_msgbuf()))
@@ -300,7 +335,11 @@ class PymavlinkLink(CommandLongActions):
         self.counters.tx_setpoints += 1
         buf = self._pack_attitude_target(self._time_boot_ms(), q0, q1, q2, q3, float(sp.thrust))
         self._mav.seq = (self._mav.seq + 1) % 256
+        stats = self._ep.stats
+        dropped_before = stats.tx_dropped_queue
         self._ep.send(buf)
+        dropped = 1.0 if stats.tx_dropped_queue != dropped_before else 0.0
+        self._drop_ema += SETPOINT_DROP_EMA * (dropped - self._drop_ema)
         if self._tlog is not None:
             self._tlog.write(self._unix_time(), buf)
 

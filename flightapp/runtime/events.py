@@ -8,6 +8,7 @@ from enum import Enum
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the product does not import the simulator at run time
+    from flightapp.links.base import LinkTraffic
     from flightapp.mocap.receiver import MocapSummary
     from flightapp.sim.truth import SimOutcome
 
@@ -105,6 +106,7 @@ class FlightSummary:
     sim: SimOutcome | None = None  # SITL only: the world's ground truth at the end
     mocap: MocapSummary | None = None  # the system, the adapter that received the frames, counts
     end: FlightEnd | None = None  # after the control stopped (None: nothing armed)
+    links: tuple[LinkTraffic, ...] = ()  # what each vehicle's link carried (docs/links.md)
 
     def as_json(self) -> dict[str, object]:
         doc: dict[str, object] = {
@@ -124,6 +126,8 @@ class FlightSummary:
             doc["mocap"] = self.mocap.as_json()
         if self.end is not None:
             doc["end"] = self.end.as_json()
+        if self.links:
+            doc["links"] = [lt.as_json() for lt in self.links]
         if self.sim is not None:
             doc["sim"] = self.sim.as_json()
         return doc

@@ -23,7 +23,7 @@ from flightapp.links.base import Backend, LinkSettings, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter, TlogWriter
 from flightapp.mavlink.modes import Flavour
 from flightapp.mavlink.udp import free_udp_port
-from flightapp.mavlink.url import UdpUrl, parse_udp_url
+from flightapp.mavlink.url import TcpUrl, UdpUrl, parse_udp_url, parse_url
 from flightapp.mocap.adapters import MocapSource
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
 from flightapp.runtime.events import FlightSummary
@@ -136,17 +136,20 @@ def launch_issues(
         try:
             url = parse_udp_url(v.link.url)
         except ValueError:
-            if sim and not auto_ports:
+            # tcp / serial: no UDP port to check; with --sim the SITL serves tcpout (as a TCP
+            # server) and serial (a pty pair), not tcpin (docs/links.md)
+            parsed = parse_url(v.link.url)
+            if sim and isinstance(parsed, TcpUrl) and parsed.mode == "in":
                 issues.append(
                     ConfigIssue(
                         file,
                         at,
-                        f"--sim: the SITL world's autopilot sends to the UDP port this vehicle's "
-                        f"link listens on, and {v.link.url!r} is not UDP: give udpin://127.0.0.1:PORT "
-                        "or add --auto-ports",
+                        f"--sim: {v.link.url!r} listens for the autopilot, and the SITL autopilot "
+                        "serves TCP as a server (as ArduPilot SITL on 5760): write "
+                        "tcpout://127.0.0.1:PORT, or fly it against a real autopilot",
                     )
                 )
-            continue  # tcp / serial: no UDP port to check
+            continue
         if sim and not auto_ports:  # the link listens on loopback at the URL's port
             listens.append((i, UdpUrl("in", "127.0.0.1", url.port)))
         elif not sim:
@@ -264,6 +267,16 @@ async def fly(
     link_settings(mission, None, opts.backends, keys)
     inbox = inbox or CommandInbox()
     log_path = default_log_path(mission, opts.log_dir)
+    served = None
+    if opts.sim:  # each vehicle's link in its mission's transport: UDP, TCP or a pty serial line
+        from flightapp.sim.autopilot.serving import serve_sim_links
+        from flightapp.sim.world import mission_api_ports
+
+        api_ports = (free_udp_port(), free_udp_port()) if opts.auto_ports else mission_api_ports(mission)
+        try:
+            served = serve_sim_links(mission, api_ports, log_path.with_suffix(""), opts.auto_ports)
+        except ValueError as exc:
+            raise LaunchError(str(exc)) from None
     from flightapp.mocap.adapters import MocapConfigError, make_mocap_source, mocap_labels
 
     system, adapter = mocap_labels(mission)
@@ -298,13 +311,9 @@ async def fly(
         log.info(line)
     world = None
     urls = None
-    if opts.sim:
-        from flightapp.sim.world import SimWorld, mission_api_ports
+    if served is not None:
+        from flightapp.sim.world import SimWorld
 
-        if opts.auto_ports:
-            api_ports = (free_udp_port(), free_udp_port())
-        else:
-            api_ports = mission_api_ports(mission)
         gcs_port = free_udp_port() if opts.auto_ports else SIM_GCS_PORT
         world = SimWorld(
             mission,
@@ -314,10 +323,11 @@ async def fly(
             mocap_target=("127.0.0.1", mocap_port),
             signing_keys=keys,
             mocap_sink=sim_mocap.sink if sim_mocap is not None else None,
+            api_links=(served[0].config, served[1].config),
         )
         if sim_mocap is not None:
             log.info("sim mocap: %s", sim_mocap.describe)
-        urls = (f"udpin://127.0.0.1:{api_ports[0]}", f"udpin://127.0.0.1:{api_ports[1]}")
+        urls = (served[0].app_url, served[1].app_url)
     settings = link_settings(mission, urls, opts.backends, keys)
     links = (make_link(settings[0], clock, tlogs[0]), make_link(settings[1], clock, tlogs[1]))
     rt_opts = opts.runtime

@@ -246,4 +246,5 @@ def summary(
         log=log,
         mocap=mocap,
         end=end,
+        links=tuple(v.link.traffic() for v in vehicles),
     )

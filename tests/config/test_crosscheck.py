@@ -157,7 +157,9 @@ def test_a_bad_mavsdk_url_is_refused_at_load_naming_the_field(tmp_path: Path) ->
     assert doc["vehicles"][0]["link"]["backend"] == "mavsdk"
     doc["vehicles"][0]["link"]["url"] = "tcp://nowhere"
     reason = _at(_issues(tmp_path, doc), "vehicles[0].link.url")
-    assert "tcp://HOST:PORT" in reason
+    # the transport grammar (config/vehicle.py) answers before MAVSDK's own (crosscheck)
+    assert "'tcp://nowhere'" in reason
+    assert "tcpout://HOST:PORT" in reason
 
 
 def _free(kind: int) -> int:

@@ -27,7 +27,8 @@ from tests.fuzz.common import FED, apply, random_mutations
 from tests.fuzz.mav import HEADER_LAYOUT, KEY, TELEMETRY, WRONG_KEY, commands, encoder, pack
 from tests.fuzz.packets import wire_layout
 
-pytestmark = [pytest.mark.sitl, pytest.mark.asyncio]
+# wall clock: the endpoints answer within real-time deadlines, so it runs with the realtime tests
+pytestmark = [pytest.mark.sitl, pytest.mark.asyncio, pytest.mark.realtime]
 
 N_DATAGRAMS = 3000
 NAMES = ("bar", "astec", "tarot")

@@ -30,6 +30,7 @@ from flightapp.sim.autopilot.faults import (
     Reboot,
     RefuseArming,
     RejectOffboard,
+    VanishLink,
 )
 from flightapp.sim.autopilot.flavour import Flavour, Mode
 from flightapp.sim.autopilot.params import ParamStore
@@ -179,8 +180,9 @@ class MockAutopilot:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(ep.rx_loop(), name="ap-rx")
                 tg.create_task(self._control_loop(), name="ap-control")
-                for name in ep.links:
+                for name, ls in ep.links.items():
                     tg.create_task(ep.telemetry_loop(name), name=f"ap-tm-{name}")
+                    tg.create_task(ls.link.run(self.clock), name=f"ap-link-{name}")
         finally:
             self.port.command(ActuatorCommand(False, self.vehicle.last_cmd.attitude, 0.0))
             for ls in ep.links.values():
@@ -214,6 +216,8 @@ class MockAutopilot:
             self.vehicle.pilot_takeover()
         elif isinstance(fault, Reboot):
             self.reboot(fault.duration_s)
+        elif isinstance(fault, VanishLink):
+            self.endpoint.vanish(fault)
         else:  # pragma: no cover - exhaustive
             raise TypeError(f"unknown fault {fault!r}")
         log.info("sys %d: fault injected: %s", self.sysid, fault)

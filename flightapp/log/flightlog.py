@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields, is_dataclass
 from enum import Enum
 from pathlib import Path
@@ -120,9 +120,23 @@ class FlightLogWriter:
         self._seq = 0
         self.count = 0
         self._closed = False
+        self._taps: list[Callable[[str, float, Record | bytes], None]] = []
         self._w.add_metadata(
             "flightapp", {"schema_version": str(SCHEMA_VERSION), **(metadata or {})}
         )
+
+    def add_tap(self, tap: Callable[[str, float, Record | bytes], None]) -> None:
+        """Another view of the records, called after each message is written, on the writer's
+        thread (flightapp.viz.foxglove_log: the Foxglove channels, into this same file)."""
+        self._taps.append(tap)
+
+    @property
+    def mcap_writer(self) -> Writer:
+        """The MCAP writer, for a tap's own channels (one file per flight)."""
+        return self._w
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._w.add_metadata(name, data)
 
     # the runtime encodes its per-cycle records itself (on its loop, after the setpoints went out)
     encode = staticmethod(encode_record)
@@ -160,6 +174,8 @@ class FlightLogWriter:
         )
         self._seq += 1
         self.count += 1
+        for tap in self._taps:
+            tap(topic, t, record)
         if self._last_flush_t is None:
             self._last_flush_t = t
         elif t - self._last_flush_t >= self._flush_interval:

@@ -27,7 +27,7 @@ import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flightapp import frames
 from flightapp.clock import Clock
@@ -71,6 +71,9 @@ __all__ = [
     "default_log_path",
 ]
 
+if TYPE_CHECKING:
+    from flightapp.viz.foxglove_log import FoxgloveSink
+
 log = logging.getLogger(__name__)
 
 
@@ -92,6 +95,8 @@ class RuntimeOptions:
     confirm_via_inbox: bool = (
         False  # take-off confirmed by a CONFIRM command (dashboard), not stdin
     )
+    foxglove: FoxgloveSink | None = None  # the live server (viz.foxglove_live), started by the CLI
+    foxglove_rate_hz: float = 20.0  # the 3D channels' rate, in the log and live [Hz of log time]
 
 
 class FlightRuntime:
@@ -145,6 +150,15 @@ class FlightRuntime:
         lim = limits_from_mission(mission).supervisor
         self.tension_limits = (lim.tension_min_n, lim.tension_max_n)
         self.supervisor = Supervisor(lim)
+        if flight_log is not None:  # the Foxglove 3D channels, into the same file (docs/foxglove.md)
+            from flightapp.viz.foxglove_log import attach_to_log, scene_geometry
+
+            attach_to_log(
+                flight_log,
+                scene_geometry(mission, self.tension_limits),
+                options.foxglove,
+                options.foxglove_rate_hz,
+            )
 
         # -- who talks to whom ----------------------------------------------------------------
         links2 = (self.vehicles[0].link, self.vehicles[1].link)

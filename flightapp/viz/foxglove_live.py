@@ -1,0 +1,178 @@
+"""The flight live in Foxglove: the Foxglove WebSocket protocol (`foxglove.websocket.v1`) served by
+the Foxglove SDK (docs/foxglove.md).
+
+Off the control loop by construction: the messages come from foxglove_log.FoxgloveView, which runs
+on the flight log's writer thread (batches every 0.1 s of flight time, after the control loop put
+its records in the log's bounded queue). The SDK's server runs on its own (Rust) threads; `publish`
+hands it the encoded bytes and returns. Each client has a bounded backlog (`backlog` messages):
+when a client does not read, its oldest data messages are dropped, nothing queues without bound
+and nothing waits for it.
+
+Loopback (127.0.0.1) unless an address is given: the protocol has no authentication, and a server
+on another interface shows the flight to anyone who can reach that port (docs/foxglove.md).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import foxglove
+from foxglove import Schema
+
+from flightapp.viz.foxglove_log import DEFAULT_RATE_HZ, ChannelSpec, FoxgloveView
+from flightapp.viz.foxglove_scene import SceneGeometry
+
+__all__ = [
+    "DEFAULT_BACKLOG",
+    "DEFAULT_PORT",
+    "FoxgloveAddress",
+    "FoxgloveError",
+    "LiveServer",
+    "parse_address",
+    "replay_log",
+]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PORT = 8765  # Foxglove's default for a WebSocket connection
+DEFAULT_BACKLOG = 256  # messages per client; ~1 s of every channel at the default 20 Hz
+
+
+class FoxgloveError(ValueError):
+    """A --foxglove address that does not parse, or a server that cannot start (the reason)."""
+
+
+@dataclass(frozen=True, slots=True)
+class FoxgloveAddress:
+    host: str = "127.0.0.1"
+    port: int = DEFAULT_PORT
+
+
+def parse_address(text: str) -> FoxgloveAddress:
+    """[HOST:]PORT (PORT 0: one the OS chooses); a bare HOST is refused (the port is the point)."""
+    host, sep, port_s = text.rpartition(":")
+    if not sep:
+        host, port_s = "127.0.0.1", text
+    host = host.strip("[]") or "127.0.0.1"
+    if not port_s.isdigit() or not 0 <= int(port_s) <= 65535:
+        raise FoxgloveError(f"--foxglove {text!r}: expected [HOST:]PORT with PORT 0-65535")
+    return FoxgloveAddress(host, int(port_s))
+
+
+class LiveServer:
+    """A Foxglove WebSocket server with its own SDK context (no global state: two servers, or a
+    test's, do not share channels). A channel is advertised when its first message arrives."""
+
+    def __init__(self, address: FoxgloveAddress, backlog: int = DEFAULT_BACKLOG) -> None:
+        self._ctx = foxglove.Context()
+        try:
+            self._server = foxglove.start_server(
+                name="flightapp",
+                host=address.host,
+                port=address.port,
+                context=self._ctx,
+                message_backlog_size=backlog,
+            )
+        except Exception as e:  # the SDK raises its own RuntimeError for a bind failure
+            raise FoxgloveError(
+                f"--foxglove {address.host}:{address.port}: cannot serve ({e})"
+            ) from None
+        self.host = address.host
+        self._channels: dict[str, foxglove.Channel] = {}
+        self.published = 0
+        self._closed = False
+
+    @property
+    def port(self) -> int:
+        return self._server.port
+
+    def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None:
+        if self._closed:
+            return
+        ch = self._channels.get(spec.topic)
+        if ch is None:
+            ch = foxglove.Channel(
+                spec.topic,
+                schema=Schema(
+                    name=spec.schema_name, encoding=spec.schema_encoding, data=spec.schema_data
+                ),
+                message_encoding=spec.message_encoding,
+                context=self._ctx,
+            )
+            self._channels[spec.topic] = ch
+        ch.log(data, log_time=t_ns)
+        self.published += 1
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for ch in self._channels.values():
+            ch.close()
+        self._server.stop()
+
+
+def replay_log(
+    path: Path,
+    server: LiveServer,
+    speed: float = 1.0,
+    rate_hz: float = DEFAULT_RATE_HZ,
+    sleep: Callable[[float], None] = time.sleep,
+    now: Callable[[], float] = time.monotonic,
+    on_start: Callable[[SceneGeometry], None] | None = None,
+) -> int:
+    """Serve a flight log's channels live at `speed` x the flight's pace, through the same view as
+    a flight (FoxgloveView). Returns the number of records played. Raises FoxgloveError for a log
+    without the scene's geometry (one written before flightapp wrote Foxglove channels), and the
+    log's own LogFormatError / LogVersionError."""
+    from mcap.reader import make_reader
+
+    from flightapp.log.flightlog import read_log
+
+    geometry = _log_geometry(path, make_reader)
+    if on_start is not None:
+        on_start(geometry)
+    view = FoxgloveView(geometry, [server], rate_hz)
+    if not (math.isfinite(speed) and speed > 0):
+        raise FoxgloveError(f"--speed must be a finite K > 0, got {speed}")
+    t_wall0: float | None = None
+    t_log0 = 0.0
+    n = 0
+    for rec in read_log(path):
+        if t_wall0 is None:
+            t_wall0, t_log0 = now(), rec.t
+        ahead = (rec.t - t_log0) / speed - (now() - t_wall0)
+        if ahead > 0:
+            sleep(ahead)
+        view(rec.topic, rec.t, rec.data)
+        n += 1
+    return n
+
+
+def _log_geometry(path: Path, make_reader: Callable[..., object]) -> SceneGeometry:
+    import msgspec
+
+    try:
+        with open(path, "rb") as fh:
+            reader = make_reader(fh)
+            mds: Iterable[object] = reader.iter_metadata()  # type: ignore[attr-defined]
+            for md in mds:
+                if md.name == SceneGeometry.METADATA_NAME:  # type: ignore[attr-defined]
+                    return SceneGeometry.from_metadata(dict(md.metadata))  # type: ignore[attr-defined]
+    except (msgspec.ValidationError, msgspec.DecodeError, KeyError) as e:
+        raise FoxgloveError(f"{path}: metadata {SceneGeometry.METADATA_NAME!r}: {e}") from None
+    except Exception as e:  # mcap raises assorted errors on a file without a summary
+        raise FoxgloveError(
+            f"{path}: cannot read its metadata ({type(e).__name__}: {e}); a truncated log has no "
+            "summary section, so no scene geometry"
+        ) from None
+    raise FoxgloveError(
+        f"{path}: no scene geometry (metadata {SceneGeometry.METADATA_NAME!r}): the log was "
+        "written before flightapp wrote Foxglove channels; `flightapp replay` without --foxglove "
+        "still plays it"
+    )

@@ -16,15 +16,20 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import foxglove
+import msgspec
 from foxglove import Schema
+from foxglove.websocket import ServerListener
+from mcap.reader import make_reader
 
-from flightapp.viz.foxglove_log import DEFAULT_RATE_HZ, ChannelSpec, FoxgloveView
+from flightapp.log.flightlog import read_log
+from flightapp.viz.foxglove_log import DEFAULT_RATE_HZ, ChannelSpec, FoxgloveView, channel_specs
 from flightapp.viz.foxglove_scene import SceneGeometry
 
 __all__ = [
@@ -40,6 +45,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 DEFAULT_PORT = 8765  # Foxglove's default for a WebSocket connection
+SUBSCRIBE_GRACE_S = 0.5
 DEFAULT_BACKLOG = 256  # messages per client; ~1 s of every channel at the default 20 Hz
 
 
@@ -64,18 +70,30 @@ def parse_address(text: str) -> FoxgloveAddress:
     return FoxgloveAddress(host, int(port_s))
 
 
+class _Subscriptions(ServerListener):
+    """The SDK's ServerListener (called on its threads): has any client subscribed yet?"""
+
+    def __init__(self) -> None:
+        self.any = threading.Event()
+
+    def on_subscribe(self, client: object, channel: object) -> None:
+        self.any.set()
+
+
 class LiveServer:
     """A Foxglove WebSocket server with its own SDK context (no global state: two servers, or a
     test's, do not share channels). A channel is advertised when its first message arrives."""
 
     def __init__(self, address: FoxgloveAddress, backlog: int = DEFAULT_BACKLOG) -> None:
         self._ctx = foxglove.Context()
+        self._subs = _Subscriptions()
         try:
             self._server = foxglove.start_server(
                 name="flightapp",
                 host=address.host,
                 port=address.port,
                 context=self._ctx,
+                server_listener=self._subs,
                 message_backlog_size=backlog,
             )
         except Exception as e:  # the SDK raises its own RuntimeError for a bind failure
@@ -91,9 +109,20 @@ class LiveServer:
     def port(self) -> int:
         return self._server.port
 
-    def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None:
-        if self._closed:
-            return
+    @property
+    def url(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"ws://{host}:{self.port}"
+
+    def wait_for_subscriber(self, timeout: float | None = None) -> bool:
+        """Block until a client subscribed to a channel (True) or the timeout passed (False)."""
+        return self._subs.any.wait(timeout)
+
+    def advertise(self, spec: ChannelSpec) -> None:
+        self._channel(spec)
+
+    def _channel(self, spec: ChannelSpec) -> foxglove.Channel:
+        """The channel of `spec`, created (advertised to every client) if it was not yet."""
         ch = self._channels.get(spec.topic)
         if ch is None:
             ch = foxglove.Channel(
@@ -105,7 +134,12 @@ class LiveServer:
                 context=self._ctx,
             )
             self._channels[spec.topic] = ch
-        ch.log(data, log_time=t_ns)
+        return ch
+
+    def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None:
+        if self._closed:
+            return
+        self._channel(spec).log(data, log_time=t_ns)
         self.published += 1
 
     def close(self) -> None:
@@ -122,27 +156,30 @@ def replay_log(
     server: LiveServer,
     speed: float = 1.0,
     rate_hz: float = DEFAULT_RATE_HZ,
+    wait_for_client: float | None = None,
     sleep: Callable[[float], None] = time.sleep,
     now: Callable[[], float] = time.monotonic,
-    on_start: Callable[[SceneGeometry], None] | None = None,
 ) -> int:
     """Serve a flight log's channels live at `speed` x the flight's pace, through the same view as
-    a flight (FoxgloveView). Returns the number of records played. Raises FoxgloveError for a log
-    without the scene's geometry (one written before flightapp wrote Foxglove channels), and the
+    a flight (FoxgloveView). Every channel is advertised first; with `wait_for_client` (seconds;
+    inf: until one comes), the replay starts when a client subscribed (and SUBSCRIBE_GRACE_S
+    later: a client subscribes to several channels at once, the SDK reports them one by one). Returns the number of records played. Raises FoxgloveError for a log without the scene's
+    geometry (one written before flightapp wrote Foxglove channels) or no client in time, and the
     log's own LogFormatError / LogVersionError."""
-    from mcap.reader import make_reader
-
-    from flightapp.log.flightlog import read_log
-
-    geometry = _log_geometry(path, make_reader)
-    if on_start is not None:
-        on_start(geometry)
-    view = FoxgloveView(geometry, [server], rate_hz)
     if not (math.isfinite(speed) and speed > 0):
         raise FoxgloveError(f"--speed must be a finite K > 0, got {speed}")
+    geometry = _log_geometry(path)
+    view = FoxgloveView(geometry, [server], rate_hz)
+    for spec in channel_specs(geometry):
+        server.advertise(spec)
     t_wall0: float | None = None
     t_log0 = 0.0
     n = 0
+    if wait_for_client is not None:
+        timeout = None if math.isinf(wait_for_client) else wait_for_client
+        if not server.wait_for_subscriber(timeout):
+            raise FoxgloveError(f"{server.url}: no client subscribed in {wait_for_client} s")
+        sleep(SUBSCRIBE_GRACE_S)
     for rec in read_log(path):
         if t_wall0 is None:
             t_wall0, t_log0 = now(), rec.t
@@ -154,16 +191,12 @@ def replay_log(
     return n
 
 
-def _log_geometry(path: Path, make_reader: Callable[..., object]) -> SceneGeometry:
-    import msgspec
-
+def _log_geometry(path: Path) -> SceneGeometry:
     try:
         with open(path, "rb") as fh:
-            reader = make_reader(fh)
-            mds: Iterable[object] = reader.iter_metadata()  # type: ignore[attr-defined]
-            for md in mds:
-                if md.name == SceneGeometry.METADATA_NAME:  # type: ignore[attr-defined]
-                    return SceneGeometry.from_metadata(dict(md.metadata))  # type: ignore[attr-defined]
+            for md in make_reader(fh).iter_metadata():
+                if md.name == SceneGeometry.METADATA_NAME:
+                    return SceneGeometry.from_metadata(dict(md.metadata))
     except (msgspec.ValidationError, msgspec.DecodeError, KeyError) as e:
         raise FoxgloveError(f"{path}: metadata {SceneGeometry.METADATA_NAME!r}: {e}") from None
     except Exception as e:  # mcap raises assorted errors on a file without a summary

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 import msgspec
+from foxglove.messages import FrameTransforms, Log, PoseInFrame, SceneUpdate
 
 from flightapp.log.flightlog import FlightLogWriter
 from flightapp.log.records import (
@@ -33,10 +34,16 @@ from flightapp.log.records import (
     json_schema_bytes,
 )
 from flightapp.viz.foxglove_scene import (
+    BAR_POSE_TOPIC,
+    LOG_TOPIC,
+    REFERENCE_POSE_TOPIC,
+    SCENE_TOPIC,
+    TF_TOPIC,
     FoxgloveMessage,
     SceneGeometry,
     control_messages,
     event_message,
+    vehicle_pose_topic,
 )
 
 if TYPE_CHECKING:
@@ -51,6 +58,7 @@ __all__ = [
     "FoxgloveView",
     "McapSink",
     "attach_to_log",
+    "channel_specs",
     "scene_geometry",
 ]
 
@@ -73,12 +81,34 @@ class ChannelSpec:
 class FoxgloveSink(Protocol):
     """Where the view's messages go: the MCAP file, the live server."""
 
+    def advertise(self, spec: ChannelSpec) -> None:
+        """Declare a channel before its first message (a live client can subscribe at once)."""
+
     def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None: ...
 
 
-def _spec_of(topic: str, msg: FoxgloveMessage) -> ChannelSpec:
-    s = type(msg).get_schema()
+def _spec_of(topic: str, msg: FoxgloveMessage | type[FoxgloveMessage]) -> ChannelSpec:
+    s = (msg if isinstance(msg, type) else type(msg)).get_schema()
     return ChannelSpec(topic, s.name, s.encoding, bytes(s.data), "protobuf")
+
+
+def _log_spec(topic: str) -> ChannelSpec:
+    ch = CHANNELS[topic]
+    return ChannelSpec(topic, ch.schema_name, "jsonschema", json_schema_bytes(ch), "json")
+
+
+def channel_specs(geometry: SceneGeometry) -> list[ChannelSpec]:
+    """Every channel a flight's view publishes: the log's and the Foxglove ones (a live server
+    advertises them all up front, so a client can subscribe before the first message)."""
+    fox: list[tuple[str, type[FoxgloveMessage]]] = [
+        (TF_TOPIC, FrameTransforms),
+        (SCENE_TOPIC, SceneUpdate),
+        (BAR_POSE_TOPIC, PoseInFrame),
+        (REFERENCE_POSE_TOPIC, PoseInFrame),
+        *((vehicle_pose_topic(v), PoseInFrame) for v in geometry.vehicle_ids),
+        (LOG_TOPIC, Log),
+    ]
+    return [_log_spec(t) for t in CHANNELS] + [_spec_of(t, m) for t, m in fox]
 
 
 class McapSink:
@@ -90,6 +120,9 @@ class McapSink:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq = 0
+
+    def advertise(self, spec: ChannelSpec) -> None:
+        pass  # a file's channel is registered with its first message: no empty channels
 
     def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None:
         if spec.message_encoding != "protobuf":
@@ -174,9 +207,7 @@ class FoxgloveView:
         """The log's own JSON channel to the sinks that do not already have it (the live server)."""
         spec = self._log_specs.get(topic)
         if spec is None:
-            ch = CHANNELS[topic]
-            spec = ChannelSpec(topic, ch.schema_name, "jsonschema", json_schema_bytes(ch), "json")
-            self._log_specs[topic] = spec
+            spec = self._log_specs[topic] = _log_spec(topic)
         for s in self.sinks:
             s.publish(spec, data, t_ns)
 
@@ -213,6 +244,8 @@ def attach_to_log(
     sinks: list[FoxgloveSink] = [McapSink(flight_log.mcap_writer)]
     if live is not None:
         sinks.append(live)
+        for spec in channel_specs(geometry):
+            live.advertise(spec)  # before take-off: a client subscribes to what it wants at once
     view = FoxgloveView(geometry, sinks, rate_hz)
     flight_log.add_tap(view)
     return view

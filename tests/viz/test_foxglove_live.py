@@ -29,6 +29,9 @@ class TimedServer:
         self.server = server
         self.durations: list[float] = []
 
+    def advertise(self, spec: ChannelSpec) -> None:
+        self.server.advertise(spec)
+
     def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None:
         t0 = time.perf_counter()
         self.server.publish(spec, data, t_ns)

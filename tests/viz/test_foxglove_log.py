@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -212,3 +213,45 @@ def test_scene_geometry_is_in_the_metadata(hover_flight: FlightSummary) -> None:
     assert g.vehicle_ids == m.vehicle_ids
     assert g.bar_length_m == m.config.bar.length
     assert all(math.isfinite(x) for x in g.tension_limits_n)
+
+
+def test_replay_serves_what_the_log_has_at_the_flights_pace(hover_flight: FlightSummary) -> None:
+    from flightapp.viz.foxglove_live import FoxgloveAddress, LiveServer, replay_log
+    from tests.viz.wsclient import FoxgloveClient
+
+    assert hover_flight.log is not None
+    log = Path(hover_flight.log)
+    with open(log, "rb") as fh:
+        logged = [m.log_time for _, _, m in make_reader(fh).iter_messages(topics=["/scene"])]
+    server = LiveServer(FoxgloveAddress("127.0.0.1", 0))
+    client = FoxgloveClient(server.port, {"/flight", "/scene"})
+    speed = 20.0
+    try:
+        client.start()
+        t0 = time.monotonic()
+        n = replay_log(log, server, speed=speed, wait_for_client=10.0)
+        wall = time.monotonic() - t0
+        time.sleep(0.5)
+    finally:
+        client.stop()
+        server.close()
+    assert client.error is None, client.error
+    assert n == sum(1 for _ in read_log(log))
+    served = [r.log_time_ns for r in client.received if r.topic == "/scene"]
+    assert served == logged  # the same view, the same records: the same scenes
+    span = (logged[-1] - logged[0]) / 1e9
+    assert wall >= span / speed  # never faster than the asked pace
+
+
+def test_replay_refuses_a_log_without_scene_geometry() -> None:
+    from flightapp.viz.foxglove_live import FoxgloveAddress, FoxgloveError, LiveServer, replay_log
+
+    v1 = Path(__file__).parents[1] / "log" / "data" / "v1-hover.mcap"
+    server = LiveServer(FoxgloveAddress("127.0.0.1", 0))
+    try:
+        with pytest.raises(
+            FoxgloveError, match=r"v1-hover.mcap: no scene geometry .* written before"
+        ):
+            replay_log(v1, server)
+    finally:
+        server.close()

@@ -155,6 +155,9 @@ class Collect:
     def __init__(self) -> None:
         self.got: list[tuple[str, int]] = []
 
+    def advertise(self, spec: ChannelSpec) -> None:
+        pass
+
     def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None:
         self.got.append((spec.topic, t_ns))
 

@@ -14,6 +14,7 @@ from flightapp.cli.common import (
     launchable,
     load_mission_arg,
 )
+from flightapp.cli.foxglove import add_foxglove_arguments, foxglove_rate, start_foxglove
 
 
 def add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -70,6 +71,7 @@ def add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "limit): the control loop's tail latency then does not depend on other processes "
         "(docs/runtime.md)",
     )
+    add_foxglove_arguments(p)
     p.set_defaults(run=_run_fly)
 
 
@@ -103,6 +105,14 @@ def _run_fly(args: argparse.Namespace) -> int:
     from flightapp.runtime.app import RuntimeOptions
     from flightapp.runtime.ipc import default_socket_path
     from flightapp.runtime.launch import LaunchError, LaunchOptions, run_flight
+    from flightapp.viz.foxglove_live import FoxgloveError
+
+    try:  # before any link opens: a bad address, rate or a taken port is refused here
+        rate = foxglove_rate(args)
+        live = start_foxglove(args)
+    except FoxgloveError as e:
+        print(f"flightapp: {e}", file=sys.stderr)
+        return EXIT_INVALID
 
     sock = default_socket_path(mission.name)
     dashboard = None
@@ -142,6 +152,8 @@ def _run_fly(args: argparse.Namespace) -> int:
             max_duration_s=args.max_duration,
             control_socket=sock,
             confirm_via_inbox=dashboard is not None,
+            foxglove=live,
+            foxglove_rate_hz=rate,
         ),
         rt_priority=args.rt_priority,
     )
@@ -155,6 +167,8 @@ def _run_fly(args: argparse.Namespace) -> int:
     finally:
         if dashboard is not None:
             dashboard.finish()  # the operator reads the end on the dashboard, then quits it
+        if live is not None:
+            live.close()
     doc = summary.as_json()
     if args.summary:
         Path(args.summary).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")

@@ -4,7 +4,9 @@ imports inside each function)."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from pathlib import Path
 
 from flightapp.cli.common import (
     EXIT_FAILED,
@@ -14,6 +16,7 @@ from flightapp.cli.common import (
     existing_log,
     load_mission_arg,
 )
+from flightapp.cli.foxglove import add_foxglove_arguments, foxglove_rate, start_foxglove
 
 
 def add_plot(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -58,6 +61,7 @@ def add_replay(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument(
         "--speed", type=float, default=1.0, metavar="K", help="K x real time (default 1)"
     )
+    add_foxglove_arguments(p)  # with --foxglove: served live instead of the dashboard
     p.set_defaults(run=_run_replay)
 
 
@@ -70,6 +74,8 @@ def _run_replay(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.speed) and args.speed > 0):
         print(f"flightapp: --speed must be a finite K > 0, got {args.speed}", file=sys.stderr)
         return EXIT_INVALID
+    if args.foxglove is not None:
+        return _replay_foxglove(args, log_path)
     if not sys.stdout.isatty():
         print("flightapp replay: needs a terminal (the dashboard)", file=sys.stderr)
         return EXIT_INVALID
@@ -84,6 +90,32 @@ def _run_replay(args: argparse.Namespace) -> int:
     app = DashboardApp(ReplaySource(log, speed=args.speed), title=f"replay {log_path.name}")
     code = app.run()
     return EXIT_OK if code is None else code
+
+
+def _replay_foxglove(args: argparse.Namespace, log_path: Path) -> int:
+    """The log served live (headless): waits for a client's subscription, plays at --speed, ends
+    with the log. Exit 2 for a log it cannot serve (named reason)."""
+    from flightapp.log.flightlog import LogFormatError
+    from flightapp.viz.foxglove_live import FoxgloveError, replay_log
+
+    try:
+        rate = foxglove_rate(args)
+        server = start_foxglove(args)
+    except FoxgloveError as e:
+        print(f"flightapp: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    try:
+        print("flightapp: waiting for a client to subscribe (Ctrl-C to stop)", file=sys.stderr)
+        n = replay_log(log_path, server, speed=args.speed, rate_hz=rate, wait_for_client=math.inf)
+    except (FoxgloveError, LogFormatError, OSError) as e:
+        print(f"flightapp: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    except KeyboardInterrupt:
+        return EXIT_OK
+    finally:
+        server.close()
+    print(f"flightapp: {log_path.name}: {n} records served", file=sys.stderr)
+    return EXIT_OK
 
 
 def add_report(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -60,7 +60,9 @@ class FoxgloveAddress:
 
 
 def parse_address(text: str) -> FoxgloveAddress:
-    """[HOST:]PORT (PORT 0: one the OS chooses); a bare HOST is refused (the port is the point)."""
+    """[HOST:]PORT (PORT 0: one the OS chooses; "": the default address); a bare HOST is refused."""
+    if text == "":
+        return FoxgloveAddress()
     host, sep, port_s = text.rpartition(":")
     if not sep:
         host, port_s = "127.0.0.1", text

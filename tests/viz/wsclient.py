@@ -72,19 +72,23 @@ class FoxgloveClient:
 
     def _connect(self) -> ClientConnection:
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        if self.stall_after_subscribe:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-        sock.settimeout(10.0)
-        sock.connect(("127.0.0.1", self.port))
-        return connect(
-            f"ws://127.0.0.1:{self.port}",
-            sock=sock,
-            subprotocols=list(SUBPROTOCOLS),
-            max_size=None,
-            open_timeout=10.0,
-            close_timeout=1.0,
-            max_queue=4 if self.stall_after_subscribe else 1024,
-        )
+        try:
+            if self.stall_after_subscribe:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+            sock.settimeout(10.0)
+            sock.connect(("127.0.0.1", self.port))
+            return connect(
+                f"ws://127.0.0.1:{self.port}",
+                sock=sock,
+                subprotocols=list(SUBPROTOCOLS),
+                max_size=None,
+                open_timeout=10.0,
+                close_timeout=1.0,
+                max_queue=4 if self.stall_after_subscribe else 1024,
+            )
+        except BaseException:
+            sock.close()
+            raise
 
     def _run(self) -> None:
         try:

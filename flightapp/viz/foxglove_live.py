@@ -22,15 +22,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import foxglove
 import msgspec
-from foxglove import Schema
 from foxglove.websocket import ServerListener
 from mcap.reader import make_reader
 
+import foxglove
 from flightapp.log.flightlog import read_log
 from flightapp.viz.foxglove_log import DEFAULT_RATE_HZ, ChannelSpec, FoxgloveView, channel_specs
 from flightapp.viz.foxglove_scene import SceneGeometry
+from foxglove import Schema
 
 __all__ = [
     "DEFAULT_BACKLOG",

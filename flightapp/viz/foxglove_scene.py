@@ -161,23 +161,24 @@ def _q_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:
     return (x, y, z, w)
 
 
-def _axis_frame(x_axis: tuple[float, float, float]) -> np.ndarray:
-    """Rotation whose x axis is the unit vector `x_axis` and whose y axis is horizontal
-    (e3 x x_axis); a vertical x axis takes world y as its y axis."""
-    x = np.asarray(x_axis, dtype=float)
-    x = x / np.linalg.norm(x)
-    y = np.array([-x[1], x[0], 0.0])
-    ny = float(np.linalg.norm(y))
-    y = np.array([0.0, 1.0, 0.0]) if ny < 1e-9 else y / ny
-    z = np.cross(x, y)
-    return np.column_stack([x, y, z])
+def _axis_quat(x_axis: tuple[float, float, float]) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of the rotation whose x axis is the direction `x_axis` and whose y axis is
+    horizontal: yaw psi about z after pitch theta (Rz(psi) Ry(-theta)); a vertical axis takes
+    psi = 0. Plain float arithmetic: it runs a few times per scene, numpy's overhead would
+    dominate (~0.2 ms of cross/norm per call)."""
+    ax, ay, az = x_axis
+    psi = math.atan2(ay, ax) if math.hypot(ax, ay) > 1e-12 else 0.0
+    theta = math.atan2(az, math.hypot(ax, ay))
+    cz, sz = math.cos(psi / 2), math.sin(psi / 2)
+    cy, sy = math.cos(-theta / 2), math.sin(-theta / 2)
+    return (-sz * sy, cz * sy, sz * cy, cz * cy)
 
 
 def bar_pose(rec: ControlRecord) -> Pose3 | None:
     p, n = _finite3(rec.bar.p), _finite3(rec.bar.n)
     if p is None or n is None or math.hypot(*n) < 1e-9:
         return None
-    return Pose3(p, _q_xyzw(_axis_frame(n)))
+    return Pose3(p, _axis_quat(n))
 
 
 def reference_pose(rec: ControlRecord) -> Pose3 | None:
@@ -187,7 +188,7 @@ def reference_pose(rec: ControlRecord) -> Pose3 | None:
     if p is None:
         return None
     yaw = rec.ref.yaw
-    return Pose3(p, _q_xyzw(_axis_frame((math.cos(yaw), math.sin(yaw), 0.0))))
+    return Pose3(p, _axis_quat((math.cos(yaw), math.sin(yaw), 0.0)))
 
 
 def vehicle_pose(rec: ControlRecord, i: int) -> Pose3 | None:
@@ -198,9 +199,10 @@ def vehicle_pose(rec: ControlRecord, i: int) -> Pose3 | None:
         return None
     yaw = 0.0
     if all(c is not None and math.isfinite(c) for c in q):
-        R_sp = frames.rot_ned_frd_to_enu_flu(frames.quat_to_rot(q))  # type: ignore[arg-type]
-        yaw = frames.euler_zyx_from_rot(R_sp)[2]
-    return Pose3(p, _q_xyzw(frames.thrust_dir_yaw_to_rot(np.asarray(r), yaw)))
+        w, x, y, z = q  # body FRD -> local NED: its heading, then the same heading in ENU
+        yaw_ned = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))  # type: ignore[operator]
+        yaw = frames.yaw_ned_to_enu(yaw_ned)
+    return Pose3(p, _q_xyzw(frames.thrust_dir_yaw_to_rot(r, yaw)))  # type: ignore[arg-type]
 
 
 def attachment_point(
@@ -289,17 +291,26 @@ def _fence_entity(
     return _entity(t, "geofence", lines=[line])
 
 
-def scene_update(geometry: SceneGeometry, t: float, rec: ControlRecord) -> SceneUpdate:
-    """The scene of one /control record: bar, reference ghost, vehicles, cables, geofence."""
+def scene_update(
+    geometry: SceneGeometry,
+    t: float,
+    rec: ControlRecord,
+    poses: tuple[Pose3 | None, Pose3 | None, Pose3 | None, Pose3 | None] | None = None,
+) -> SceneUpdate:
+    """The scene of one /control record: bar, reference ghost, vehicles, cables, geofence.
+    `poses`: (bar, reference, vehicle 1, vehicle 2) when the caller has them already."""
+    bp, rp, vp0, vp1 = poses or (
+        bar_pose(rec),
+        reference_pose(rec),
+        vehicle_pose(rec, 0),
+        vehicle_pose(rec, 1),
+    )
     ents: list[SceneEntity] = []
-    bp = bar_pose(rec)
     if bp is not None:
         ents.append(_bar_entity(t, "bar", bp, geometry.bar_length_m, BAR_COLOR))
-    rp = reference_pose(rec)
     if rp is not None:
         ents.append(_bar_entity(t, "bar_reference", rp, geometry.bar_length_m, GHOST_COLOR))
-    for i, vid in enumerate(geometry.vehicle_ids):
-        vp = vehicle_pose(rec, i)
+    for i, (vid, vp) in enumerate(zip(geometry.vehicle_ids, (vp0, vp1), strict=True)):
         if vp is None:
             continue
         body = SpherePrimitive(
@@ -333,24 +344,24 @@ def control_messages(
 ) -> list[tuple[str, FoxgloveMessage]]:
     """(topic, message) of one /control record at log time t [s, the flight's clock]: the frame
     transforms (/tf), the scene (/scene), the bar's, the reference's and each vehicle's pose."""
+    both = (bar_pose(rec), reference_pose(rec), vehicle_pose(rec, 0), vehicle_pose(rec, 1))
     tfs: list[FrameTransform] = []
     out: list[tuple[str, FoxgloveMessage]] = []
-    poses = [
-        (BAR_FRAME, BAR_POSE_TOPIC, bar_pose(rec)),
-        (REFERENCE_FRAME, REFERENCE_POSE_TOPIC, reference_pose(rec)),
+    v0, v1 = geometry.vehicle_ids
+    frames_topics = [
+        (BAR_FRAME, BAR_POSE_TOPIC),
+        (REFERENCE_FRAME, REFERENCE_POSE_TOPIC),
+        (vehicle_frame(v0), vehicle_pose_topic(v0)),
+        (vehicle_frame(v1), vehicle_pose_topic(v1)),
     ]
-    poses += [
-        (vehicle_frame(vid), vehicle_pose_topic(vid), vehicle_pose(rec, i))
-        for i, vid in enumerate(geometry.vehicle_ids)
-    ]
-    for frame, topic, p in poses:
+    for (frame, topic), p in zip(frames_topics, both, strict=True):
         if p is None:
             continue
         tfs.append(_transform(t, frame, p))
         out.append((topic, PoseInFrame(timestamp=_ts(t), frame_id=WORLD_FRAME, pose=_pose(p))))
     return [
         (TF_TOPIC, FrameTransforms(transforms=tfs)),
-        (SCENE_TOPIC, scene_update(geometry, t, rec)),
+        (SCENE_TOPIC, scene_update(geometry, t, rec, both)),
         *out,
     ]
 

@@ -338,6 +338,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="fly under SCHED_FIFO (flightapp fly's option)",
     )
+    ap.add_argument(
+        "--foxglove",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="serve the flight live on 127.0.0.1:PORT (fly --foxglove; the bench's client connects)",
+    )
     args = ap.parse_args(argv)
     if args.switch_interval is not None:
         sys.setswitchinterval(args.switch_interval)
@@ -354,17 +361,30 @@ def main(argv: list[str] | None = None) -> int:
         probe = ProfilerProbe()
     else:
         probe = RuntimeHandle()
+    live = None
+    if args.foxglove is not None:
+        from flightapp.viz.foxglove_live import FoxgloveAddress, LiveServer
+
+        live = LiveServer(FoxgloveAddress("127.0.0.1", args.foxglove))
     opts = LaunchOptions(
         sim=False,
         log_dir=Path(args.log_dir),
         runtime=RuntimeOptions(
-            assume_yes=True, max_duration_s=args.seconds, land_timeout_s=1.0, connect_timeout_s=20.0
+            assume_yes=True,
+            max_duration_s=args.seconds,
+            land_timeout_s=1.0,
+            connect_timeout_s=20.0,
+            foxglove=live,
         ),
         backends=tuple(args.backends) if args.backends else None,
         rt_priority=args.rt_priority,
         probe=probe,
     )
-    summary = run_flight(mission, opts)
+    try:
+        summary = run_flight(mission, opts)
+    finally:
+        if live is not None:
+            live.close()
     rt = probe.rt
     assert rt is not None
     c = rt.receiver.counters
@@ -379,6 +399,7 @@ def main(argv: list[str] | None = None) -> int:
             "stale": c.stale,
         },
         "log_dropped": rt.log_dropped,
+        "foxglove_published": None if live is None else live.published,
         "cycles": rt.stats.cycles,
         "events": [f"{e.t:7.2f} {e.kind.value}: {e.text}" for e in summary.events],
     }

@@ -41,6 +41,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -219,14 +221,14 @@ def _row(s: RunStats, floor: RunStats | None) -> str:
     )
 
 
-def ratio_line(new: RunStats, old: RunStats) -> str:
+def ratio_line(new: RunStats, old: RunStats, what: str = "this tree / baseline") -> str:
     """new / old of each latency figure (below 1: the new tree is faster)."""
 
     def r(a: float | None, b: float | None) -> str:
         return "n/a" if a is None or b is None or b == 0 else f"{a / b:.2f}"
 
     return (
-        f"ratio this tree / baseline: p50 {r(new.p50_us, old.p50_us)}, p99 "
+        f"ratio {what}: p50 {r(new.p50_us, old.p50_us)}, p99 "
         f"{r(new.p99_us, old.p99_us)}, max {r(new.max_us, old.max_us)}, app p50 "
         f"{r(new.app_latency_p50_us, old.app_latency_p50_us)}; skipped {new.skipped} vs "
         f"{old.skipped}"
@@ -238,6 +240,35 @@ HEADER = (
     f"{'skipped/frames':>14} {'late':>6} {'stale':>5} {'app p50':>8} {'v1/v2 p50':>9}  "
     "vs echo p50 p99"
 )
+
+
+FOXGLOVE = Path("<foxglove>")  # the side of a --foxglove comparison that serves live
+
+
+@contextmanager
+def foxglove_client(enabled: bool) -> Iterator[tuple[str, ...]]:
+    """With `enabled`: a Foxglove client in this process (another thread), connecting from before
+    the app's take-off and reading every channel; yields the app's extra arguments (serve live on
+    a free port) and, after the flight, prints what the client received. Else yields ()."""
+    if not enabled:
+        yield ()
+        return
+    import socket
+
+    sys.path.insert(0, str(ROOT))
+    from tests.viz.wsclient import FoxgloveClient  # the tests' protocol client, SDK-independent
+
+    with socket.socket() as s:  # a free TCP port from the OS (freed for the app to bind)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    client = FoxgloveClient(port, None, connect_within_s=60.0)
+    client.start()
+    try:
+        yield ("--foxglove", str(port))
+    finally:
+        client.stop()
+    err = f" (client error: {client.error!r})" if client.error is not None else ""
+    print(f"  foxglove: the client received {len(client.received)} messages{err}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -274,6 +305,13 @@ def main(argv: list[str] | None = None) -> int:
         help="extra argument for tools/_benchapp.py (diagnostics: --switch-interval "
         "0.0005, --gc-off); repeat for each token",
     )
+    ap.add_argument(
+        "--foxglove",
+        action="store_true",
+        help="also fly each configuration serving Foxglove live (fly --foxglove) with a client "
+        "connected and reading every channel, runs alternating without / with; a line gives the "
+        "ratio with / without of each figure",
+    )
     ap.add_argument("--keep", action="store_true", help="keep the work directory (logs, stamps)")
     ap.add_argument(
         "--pythonpath",
@@ -292,6 +330,8 @@ def main(argv: list[str] | None = None) -> int:
         "alternate this tree / DIR and a line gives the ratio this / DIR of each figure",
     )
     args = ap.parse_args(argv)
+    if args.foxglove and args.baseline_src is not None:
+        ap.error("--foxglove and --baseline-src: one comparison at a time")
     if (
         args.baseline_src is not None
         and not (args.baseline_src / "tools" / "_benchapp.py").is_file()
@@ -327,26 +367,45 @@ def main(argv: list[str] | None = None) -> int:
     # with a baseline: this tree and the baseline's, alternating run by run (new, old, new, ...)
     # so that both see the same drift of a shared machine's load
     sides: list[Path | None] = [None] if base is None else [ROOT, base]
+    if args.foxglove:
+        sides = [None, FOXGLOVE]
     for backend in args.backends:
         for rate in args.rates:
             by_src: dict[Path | None, list[RunStats]] = {src: [] for src in sides}
             for _ in range(args.runs):
                 for src in sides:
-                    st, info = run_app_retry(
-                        args.mission,
-                        backend,
-                        rate,
-                        args.seconds,
-                        args.warmup,
-                        work,
-                        app_args=app_args,
-                        src=src,
-                    )
+                    with foxglove_client(src is FOXGLOVE) as extra:
+                        st, info = run_app_retry(
+                            args.mission,
+                            backend,
+                            rate,
+                            args.seconds,
+                            args.warmup,
+                            work,
+                            app_args=(*app_args, *extra),
+                            src=None if src is FOXGLOVE else src,
+                        )
+                    if src is FOXGLOVE:
+                        print(f"  foxglove: the app published {info['foxglove_published']}")
                     if st.notes or "exceeded" not in str(info["abort_reason"]):
                         print(f"  note: {st.notes} abort: {info['abort_reason']}")
                     by_src[src].append(st)
             results[(backend, rate)] = _median_stats(by_src[sides[0]])
             print(_row(results[(backend, rate)], floors.get(rate)), flush=True)
+            if args.foxglove:
+                fox = _median_stats(by_src[FOXGLOVE])
+                fox.label = f"{fox.label} (foxglove, client)"
+                print(_row(fox, floors.get(rate)), flush=True)
+                print(
+                    "  " + ratio_line(fox, results[(backend, rate)], "with / without"), flush=True
+                )
+                for name, side in (("without", None), ("with", FOXGLOVE)):
+                    runs = by_src[side]
+                    print(
+                        f"  runs {name}: p50 {[round(x.p50_us) for x in runs]} us, p99 "
+                        f"{[round(x.p99_us) for x in runs]} us",
+                        flush=True,
+                    )
             if base is not None:
                 old = _median_stats(by_src[base])
                 old.label = f"{old.label} (baseline)"

@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from websockets.exceptions import ConnectionClosedOK
 from websockets.sync.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
@@ -46,8 +47,9 @@ class FoxgloveClient:
     on a socket with a small receive buffer so that the server's side fills at once."""
 
     port: int
-    topics: set[str]
+    topics: set[str] | None  # None: every channel advertised
     stall_after_subscribe: bool = False
+    connect_within_s: float = 0.0  # keep trying to connect this long (a server still starting)
     channels: dict[int, Advertised] = field(default_factory=dict)
     received: list[Received] = field(default_factory=list)
     subprotocol: str | None = None
@@ -90,9 +92,22 @@ class FoxgloveClient:
             sock.close()
             raise
 
+    def _connect_retrying(self) -> ClientConnection:
+        deadline = time.monotonic() + self.connect_within_s
+        while True:
+            try:
+                return self._connect()
+            except OSError:
+                if time.monotonic() >= deadline or self._stop.is_set():
+                    raise
+                time.sleep(0.2)
+
+    def _wanted(self, topic: str) -> bool:
+        return self.topics is None or topic in self.topics
+
     def _run(self) -> None:
         try:
-            with self._connect() as ws:
+            with self._connect_retrying() as ws:
                 self.subprotocol = ws.subprotocol
                 next_sub = 1
                 while not self._stop.is_set():
@@ -115,17 +130,20 @@ class FoxgloveClient:
                                     c.get("schemaEncoding", ""), _schema_bytes(c),
                                 )  # fmt: skip
                                 self.channels[a.id] = a
-                                if a.topic in self.topics:
+                                if self._wanted(a.topic):
                                     self._subs[next_sub] = a.topic
                                     subs.append({"id": next_sub, "channelId": a.id})
                                     next_sub += 1
                             if subs:
                                 ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                            if self.topics <= set(self._subs.values()):
+                            got = set(self._subs.values())
+                            if got and (self.topics is None or self.topics <= got):
                                 self.subscribed.set()
                     elif msg[0] == 0x01:
                         sub, t = struct.unpack_from("<IQ", msg, 1)
                         self.received.append(Received(self._subs[sub], t, bytes(msg[13:])))
+        except ConnectionClosedOK:
+            return  # the server stopped (the flight ended): a normal end
         except BaseException as e:  # reported to the test
             self.error = e
 

@@ -100,9 +100,10 @@ def test_live_clients_get_the_scene_at_the_rate_and_a_stalled_one_slows_nothing(
 
     # the stalled client: the server dropped for it (it got a fraction of what the other got) and
     # never made the log writer's thread wait for it: it read nothing for the whole flight (~25 s),
-    # and no publish took more than a scheduling hiccup on a loaded machine
+    # and no publish took more than a scheduling hiccup on a loaded machine (a publish waiting for
+    # that client would have waited for the rest of the flight)
     assert len(stalled.received) < 0.5 * len(good.received)
-    assert max(timed.durations) < 0.05, max(timed.durations)
+    assert max(timed.durations) < 0.25, max(timed.durations)
     assert np.median(timed.durations) < 1e-3
 
 

@@ -315,7 +315,8 @@ def test_a_sitl_flight_log_meets_the_schemas_it_declares(sitl_log: Path) -> None
     counts: dict[str, int] = {}
     with open(sitl_log, "rb") as fh:
         validators: dict[int, jsonschema.Draft202012Validator] = {}
-        for schema, channel, message in make_reader(fh).iter_messages():
+        # the log's own channels (the Foxglove ones beside them: tests/viz/test_foxglove_log.py)
+        for schema, channel, message in make_reader(fh).iter_messages(topics=list(CHANNELS)):
             assert schema is not None
             assert schema.name == CHANNELS[channel.topic].schema_name
             n = counts[channel.topic] = counts.get(channel.topic, 0) + 1

@@ -27,8 +27,10 @@ from flightapp.log.records import (
     CHANNELS,
     CONTROL,
     EVENT,
+    MONITOR,
     ControlRecord,
     EventRecord,
+    MonitorRecord,
     Record,
     encode_record,
     json_schema_bytes,
@@ -41,6 +43,7 @@ from flightapp.viz.foxglove_scene import (
     TF_TOPIC,
     FoxgloveMessage,
     SceneGeometry,
+    SceneRecord,
     control_messages,
     event_message,
     vehicle_pose_topic,
@@ -158,6 +161,7 @@ class FoxgloveView:
         self._period_ns = round(1e9 / rate_hz)
         self._next_ns: int | None = None
         self._decode = CONTROL.decoder()
+        self._decode_monitor = MONITOR.decoder()
         self._log_specs: dict[str, ChannelSpec] = {}
         self.failed: str | None = None
         self.scenes = 0  # control records turned into a scene
@@ -178,7 +182,7 @@ class FoxgloveView:
         data = record if type(record) is bytes else encode_record(record)  # type: ignore[arg-type]
         self._forward_log_channel(topic, data, t_ns)
         msgs: list[tuple[str, FoxgloveMessage]]
-        if topic == CONTROL.topic:
+        if topic in (CONTROL.topic, MONITOR.topic):
             nxt = self._next_ns
             if nxt is not None and t_ns < nxt:
                 return
@@ -186,7 +190,13 @@ class FoxgloveView:
             # record when the records stopped for more than a period (no burst to catch up)
             base = t_ns if nxt is None or t_ns - nxt >= self._period_ns else nxt
             self._next_ns = base + self._period_ns
-            rec = record if isinstance(record, ControlRecord) else self._decode.decode(data)
+            rec: SceneRecord
+            if isinstance(record, ControlRecord | MonitorRecord):
+                rec = record
+            elif topic == CONTROL.topic:
+                rec = self._decode.decode(data)
+            else:
+                rec = self._decode_monitor.decode(data)
             msgs = control_messages(self.geometry, t, rec)
             self.scenes += 1
         elif topic == EVENT.topic:

@@ -43,7 +43,7 @@ from foxglove.messages import (
 )
 
 from flightapp import frames
-from flightapp.log.records import ControlRecord, EventRecord
+from flightapp.log.records import ControlRecord, EventRecord, MonitorRecord
 from flightapp.runtime.events import EventKind
 
 __all__ = [
@@ -79,6 +79,12 @@ VEHICLE_SIZE_M = 0.25  # drawn diameter of a vehicle (the model's vehicle is a p
 CABLE_THICKNESS_M = 0.01
 
 FoxgloveMessage = FrameTransforms | SceneUpdate | PoseInFrame | Log
+
+
+# A scene comes from a /control record (our control flying) or, after an abort or the hand-over to
+# the autopilots' LAND, from a /monitor record: the same bar and vehicles, no reference, no
+# setpoints, no tension estimate (the cables drawn grey), so the 3D view shows the bar come down.
+SceneRecord = ControlRecord | MonitorRecord
 
 
 def vehicle_frame(vehicle_id: str) -> str:
@@ -174,15 +180,15 @@ def _axis_quat(x_axis: tuple[float, float, float]) -> tuple[float, float, float,
     return (-sz * sy, cz * sy, sz * cy, cz * cy)
 
 
-def bar_pose(rec: ControlRecord) -> Pose3 | None:
+def bar_pose(rec: SceneRecord) -> Pose3 | None:
     p, n = _finite3(rec.bar.p), _finite3(rec.bar.n)
     if p is None or n is None or math.hypot(*n) < 1e-9:
         return None
     return Pose3(p, _axis_quat(n))
 
 
-def reference_pose(rec: ControlRecord) -> Pose3 | None:
-    if rec.ref is None or rec.ref.yaw is None:
+def reference_pose(rec: SceneRecord) -> Pose3 | None:
+    if not isinstance(rec, ControlRecord) or rec.ref is None or rec.ref.yaw is None:
         return None
     p = _finite3(rec.ref.p)
     if p is None:
@@ -191,14 +197,14 @@ def reference_pose(rec: ControlRecord) -> Pose3 | None:
     return Pose3(p, _axis_quat((math.cos(yaw), math.sin(yaw), 0.0)))
 
 
-def vehicle_pose(rec: ControlRecord, i: int) -> Pose3 | None:
+def vehicle_pose(rec: SceneRecord, i: int) -> Pose3 | None:
     v = rec.vehicles[i]
     p, r = _finite3(v.p), _finite3(v.r)
-    q = rec.setpoints[i].q
     if p is None or r is None or math.hypot(*r) < 1e-9:
         return None
-    yaw = 0.0
-    if all(c is not None and math.isfinite(c) for c in q):
+    yaw = 0.0  # after the control stopped (a /monitor record): no setpoint to take the heading from
+    q = rec.setpoints[i].q if isinstance(rec, ControlRecord) else None
+    if q is not None and all(c is not None and math.isfinite(c) for c in q):
         w, x, y, z = q  # body FRD -> local NED: its heading, then the same heading in ENU
         yaw_ned = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))  # type: ignore[operator]
         yaw = frames.yaw_ned_to_enu(yaw_ned)
@@ -206,7 +212,7 @@ def vehicle_pose(rec: ControlRecord, i: int) -> Pose3 | None:
 
 
 def attachment_point(
-    rec: ControlRecord, geometry: SceneGeometry, i: int
+    rec: SceneRecord, geometry: SceneGeometry, i: int
 ) -> tuple[float, float, float] | None:
     """Vehicle i's cable attachment point p + d_i n (eq. 4), world ENU [m]."""
     p, n = _finite3(rec.bar.p), _finite3(rec.bar.n)
@@ -294,7 +300,7 @@ def _fence_entity(
 def scene_update(
     geometry: SceneGeometry,
     t: float,
-    rec: ControlRecord,
+    rec: SceneRecord,
     poses: tuple[Pose3 | None, Pose3 | None, Pose3 | None, Pose3 | None] | None = None,
 ) -> SceneUpdate:
     """The scene of one /control record: bar, reference ghost, vehicles, cables, geofence.
@@ -322,7 +328,9 @@ def scene_update(
         a = attachment_point(rec, geometry, i)
         if a is None:
             continue
-        tension = rec.tensions[i] if rec.tensions is not None else None
+        tension = (
+            rec.tensions[i] if isinstance(rec, ControlRecord) and rec.tensions is not None else None
+        )
         state = tension_state(tension, geometry.tension_limits_n)
         cable = LinePrimitive(
             type=LinePrimitiveLineType.LineStrip,
@@ -340,9 +348,9 @@ def scene_update(
 
 
 def control_messages(
-    geometry: SceneGeometry, t: float, rec: ControlRecord
+    geometry: SceneGeometry, t: float, rec: SceneRecord
 ) -> list[tuple[str, FoxgloveMessage]]:
-    """(topic, message) of one /control record at log time t [s, the flight's clock]: the frame
+    """(topic, message) of one /control or /monitor record at log time t [s, the flight's clock]: the frame
     transforms (/tf), the scene (/scene), the bar's, the reference's and each vehicle's pose."""
     both = (bar_pose(rec), reference_pose(rec), vehicle_pose(rec, 0), vehicle_pose(rec, 1))
     tfs: list[FrameTransform] = []

@@ -11,9 +11,11 @@ import pytest
 
 from flightapp.flight.profile import Phase
 from flightapp.log.records import (
+    AutopilotState,
     BarState,
     ControlRecord,
     EventRecord,
+    MonitorRecord,
     ReferenceState,
     SetpointState,
     VehicleState,
@@ -70,7 +72,7 @@ def record(
     )
 
 
-def decoded(rec: ControlRecord) -> dict[str, dict[str, Any]]:
+def decoded(rec: ControlRecord | MonitorRecord) -> dict[str, dict[str, Any]]:
     out = {}
     for topic, msg in control_messages(GEOMETRY, 1.25, rec):
         s = type(msg).get_schema()
@@ -78,7 +80,7 @@ def decoded(rec: ControlRecord) -> dict[str, dict[str, Any]]:
     return out
 
 
-def entities(rec: ControlRecord) -> dict[str, dict[str, Any]]:
+def entities(rec: ControlRecord | MonitorRecord) -> dict[str, dict[str, Any]]:
     return {e["id"]: e for e in decoded(rec)["/scene"]["entities"]}
 
 
@@ -123,6 +125,24 @@ def test_poses_and_cables() -> None:
     x, y, z, w = (qv.get(k, 0.0) for k in "xyzw")
     z_axis = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
     assert z_axis == pytest.approx(np.array([0.1, 0.0, 0.995]) / math.hypot(0.1, 0.995))
+
+
+def test_after_the_control_stopped_the_scene_follows_the_bar_without_reference_or_tensions() -> None:
+    """A /monitor record (after an abort or the hand-over): bar and vehicles where mocap saw them,
+    no reference ghost, cables grey (no tension estimate)."""
+    c = record()
+    ap = AutopilotState(armed=True, mode="LAND", landed_state=4)
+    rec = MonitorRecord(
+        t=101.0, state="aborting", frame=8, valid=True, mocap=(c.bar.p, c.vehicles[0].p, c.vehicles[1].p),
+        bar=c.bar, vehicles=c.vehicles, autopilots=(ap, ap),
+    )  # fmt: skip
+    ents = entities(rec)
+    assert "bar_reference" not in ents
+    assert {"bar", "vehicle/a", "vehicle/b", "cable/a", "cable/b"} <= set(ents)
+    assert ents["cable/a"]["texts"][0]["text"] == "a: unknown"
+    assert ents["bar"]["cubes"][0]["pose"] == entities(c)["bar"]["cubes"][0]["pose"]
+    tfs = {t["child_frame_id"] for t in decoded(rec)["/tf"]["transforms"]}
+    assert tfs == {"bar", "vehicle_a", "vehicle_b"}
 
 
 def test_a_non_finite_bar_is_left_out_not_drawn_at_the_origin() -> None:

@@ -188,6 +188,10 @@ class ControlLoop:
             self._phase_seen = phase
             self.on_phase(phase)
         cmd: MotionCommand | None
+        if phase is Phase.PLAN and state.streams_profile:
+            self.stats.plan_gaps.sent(t)
+        else:
+            self.stats.plan_gaps.pause()
         if state.streams_profile:
             cmd = profile.command(t, est)
             sps = self.controller.step_setpoints(t, est, cmd)

@@ -43,6 +43,61 @@ class TensionRange:
         self.hi = max(self.hi, value)
 
 
+class LoopGaps:
+    """The gaps between consecutive control cycles that sent setpoints during the plan (issue 14,
+    section 4: a stalled event loop shows here first). Times on the flight's clock."""
+
+    __slots__ = ("_gaps", "_last")
+    CAP = 1_000_000  # ~1 h at 250 Hz; past it the figures describe the first CAP gaps
+
+    def __init__(self) -> None:
+        self._gaps: list[float] = []
+        self._last: float | None = None
+
+    def sent(self, t: float) -> None:
+        if self._last is not None and len(self._gaps) < self.CAP:
+            self._gaps.append(t - self._last)
+        self._last = t
+
+    def pause(self) -> None:
+        """The plan stopped sending (held, left the plan): the next send starts a new run."""
+        self._last = None
+
+    def summary(self) -> LoopGapSummary | None:
+        if not self._gaps:
+            return None
+        g = sorted(self._gaps)
+        n = len(g)
+        return LoopGapSummary(
+            n=n,
+            median_ms=1e3 * g[n // 2],
+            p99_ms=1e3 * g[min(n - 1, int(0.99 * n))],
+            max_ms=1e3 * g[-1],
+            over_40ms=sum(1 for x in g if x > 0.040),
+            over_100ms=sum(1 for x in g if x > 0.100),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class LoopGapSummary:
+    n: int
+    median_ms: float
+    p99_ms: float
+    max_ms: float
+    over_40ms: int
+    over_100ms: int
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "n": self.n,
+            "median_ms": round(self.median_ms, 3),
+            "p99_ms": round(self.p99_ms, 3),
+            "max_ms": round(self.max_ms, 3),
+            "over_40ms": self.over_40ms,
+            "over_100ms": self.over_100ms,
+        }
+
+
 @dataclass(slots=True)
 class FlightStats:
     """Accumulated over the flight for the summary."""
@@ -56,6 +111,7 @@ class FlightStats:
     )
     cycles: int = 0
     deadline_misses: int = 0
+    plan_gaps: LoopGaps = field(default_factory=LoopGaps)
 
     def add_error(self, pos_err: float, yaw_err_deg: float) -> None:
         self.sq_err_sum += pos_err * pos_err
@@ -107,6 +163,7 @@ class FlightSummary:
     mocap: MocapSummary | None = None  # the system, the adapter that received the frames, counts
     end: FlightEnd | None = None  # after the control stopped (None: nothing armed)
     links: tuple[LinkTraffic, ...] = ()  # what each vehicle's link carried (docs/links.md)
+    plan_loop_gaps: LoopGapSummary | None = None  # the plan's control-cycle gaps (None: no plan flown)
 
     def as_json(self) -> dict[str, object]:
         doc: dict[str, object] = {
@@ -126,6 +183,8 @@ class FlightSummary:
             doc["mocap"] = self.mocap.as_json()
         if self.end is not None:
             doc["end"] = self.end.as_json()
+        if self.plan_loop_gaps is not None:
+            doc["plan_loop_gaps"] = self.plan_loop_gaps.as_json()
         if self.links:
             doc["links"] = [lt.as_json() for lt in self.links]
         if self.sim is not None:

@@ -238,6 +238,7 @@ def summary(
         ),
         duration_s=duration_s,
         bar_pos_err_rms_m=stats.rms,
+        plan_loop_gaps=stats.plan_gaps.summary(),
         bar_pos_err_final_m=stats.final_pos_err,
         bar_yaw_err_final_deg=stats.final_yaw_err_deg,
         tension_min_N=tmin,

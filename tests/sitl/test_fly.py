@@ -93,6 +93,12 @@ def test_hover_tracks_the_take_off_and_landing_references(tmp_path: Path) -> Non
     s = fly_sitl("hover.yaml", tmp_path, BOTH_PYMAVLINK)
     _assert_safe_completion(s)
     _assert_tracks(tracking_figures(s.log), 0.03, 3.0)
+    # the summary's plan-phase loop gaps (issue 14, section 4): lockstep time, 100 Hz mocap
+    g = s.plan_loop_gaps
+    assert g is not None
+    assert g.n > 1000  # 20 s of plan
+    assert g.median_ms == pytest.approx(10.0, abs=0.5)
+    assert g.over_100ms == 0
 
 
 @pytest.mark.realtime

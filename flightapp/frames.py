@@ -100,11 +100,17 @@ def rot_to_quat(R: FloatArray) -> FloatArray:
 
 def thrust_dir_yaw_to_rot(r: FloatArray, yaw: float) -> FloatArray:
     """Body orientation whose body z axis is the thrust direction r and whose heading is `yaw`
-    (same frame as r). The body x axis is the heading projected orthogonally to r.
+    (same frame as r). The body x axis is the heading projected orthogonally to r."""
+    m = thrust_dir_yaw_axes(float(r[0]), float(r[1]), float(r[2]), yaw)
+    return np.array(m).reshape(3, 3)
 
-    Plain float arithmetic: it runs twice per control cycle, and numpy's cross/norm on 3-vectors
-    cost ~40 us per call in overhead."""
-    rx, ry, rz = float(r[0]), float(r[1]), float(r[2])
+
+def thrust_dir_yaw_axes(
+    rx: float, ry: float, rz: float, yaw: float
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """`thrust_dir_yaw_to_rot` on floats, the matrix row by row (m00, m01, ..., m22). Plain float
+    arithmetic: it runs twice per control cycle, and numpy's cross/norm on 3-vectors cost ~40 us
+    per call in overhead."""
     nr = math.sqrt(rx * rx + ry * ry + rz * rz)
     rx, ry, rz = rx / nr, ry / nr, rz / nr
     hx, hy = math.cos(yaw), math.sin(yaw)
@@ -117,7 +123,7 @@ def thrust_dir_yaw_to_rot(r: FloatArray, yaw: float) -> FloatArray:
     yx, yy, yz = yx / ny, yy / ny, yz / ny
     # x_b = y_b x r
     xx, xy, xz = yy * rz - yz * ry, yz * rx - yx * rz, yx * ry - yy * rx
-    return np.array([[xx, yx, rx], [xy, yy, ry], [xz, yz, rz]])
+    return (xx, yx, rx, xy, yy, ry, xz, yz, rz)
 
 
 def rot_enu_flu_to_ned_frd(R_enu_flu: FloatArray) -> FloatArray:

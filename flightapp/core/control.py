@@ -12,7 +12,7 @@ Pure functions of (state, reference, gains). World frame z-up, SI units.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -185,22 +185,36 @@ def control_law(z_world: Array, ref: BarReference, cfg: ControllerConfig) -> Con
 
 
 def _control_law_real(z_world: Array, ref: BarReference, cfg: ControllerConfig) -> ControlOutput:
-    """control_law for a real state, on Python floats (the flight's once-per-cycle call; numpy's
-    per-call overhead on 3-vectors was most of its cost): Remark 1's frame change applied to just
-    the components the PID law reads, the law itself from _pid_terms. Equal to the array path to
-    rounding (3x3 products summed in another order; tests/core/test_control.py)."""
+    """control_law for a real state: `control_law_floats` on its floats."""
+    return control_law_floats(z_world.tolist(), ref, cfg, cfg.m_hat)
+
+
+def control_law_floats(
+    z: Sequence[float], ref: BarReference, cfg: ControllerConfig, m_hat: float
+) -> ControlOutput:
+    """control_law on Python floats (z: the 32 floats of eq. 1), with the feedforward's bar mass
+    m_hat given (the flight scales cfg.m_hat on the ground without building another config):
+    the flight's once-per-cycle call, where numpy's per-call overhead on 3-vectors was most of
+    its cost. Remark 1's frame change applied to just the components the PID law reads, the law
+    itself from _pid_terms, the feedforward eq. 11 on scalars (M.equilibrium_input is the
+    reference). Equal to the array path to rounding (3x3 products summed in another order;
+    tests/core/test_control_fast_path.py)."""
     c, s = math.cos(ref.yaw), math.sin(ref.yaw)
-    px, py, pz = (float(x) for x in ref.position)
-    z = z_world.tolist()
+    px, py, pz = ref.position
     # Remark 1: R_z(psi*)^T (x - p*) for positions, R_z(psi*)^T x for vectors
     n_y = -s * z[3] + c * z[4]
     w_z = z[17]
     params = cfg.params
-    ff = feedforward(params, cfg.m_hat).tolist()
+    v1, v2 = params.vehicles
+    g = params.g
+    # eq. 11 with m = m_hat: vertical forces only (u* has no horizontal part)
+    ff_z = (
+        (v1.mass + m_hat * v2.d / (v2.d - v1.d)) * g,
+        (v2.mass + m_hat * v1.d / (v1.d - v2.d)) * g,
+    )
     u: list[float] = []
     flags = []
-    for i in (0, 1):
-        vp = params.vehicles[i]
+    for i, vp in enumerate(params.vehicles):
         mi, di, li = vp.mass, vp.d, vp.cable_length
         o = 6 + 3 * i  # p_i
         dx, dy, dz = z[o] - px, z[o + 1] - py, z[o + 2] - pz
@@ -211,7 +225,7 @@ def _control_law_real(z_world: Array, ref: BarReference, cfg: ControllerConfig) 
             e, v, n_y, w_z, z[30 + i], mi, di, li, cfg.gains[i], cfg.saturations, _sat_float
         )
         # back to the world frame: ff + R_z(psi*) u_local
-        u += [ff[3 * i] + (c * ux - s * uy), ff[3 * i + 1] + (s * ux + c * uy), ff[3 * i + 2] + uz]
+        u += [c * ux - s * uy, s * ux + c * uy, ff_z[i] + uz]
         flags.append(fl)
     return ControlOutput(u_world=np.array(u), saturation=(flags[0], flags[1]))
 

@@ -17,6 +17,7 @@ taken by complex step to machine precision (see flightapp.core.linearize).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -169,6 +170,58 @@ def tensions(z: Array, u: Array, params: SystemParams) -> Array:
     """T(z, ubar) with ubar = ((u1.r1) r1, (u2.r2) r2)."""
     ub1, ub2 = thrust_forces(z, u)
     return tensions_from_forces(z, params, ub1, ub2)
+
+
+def tensions_floats(
+    z: Sequence[float], u: Sequence[float], params: SystemParams
+) -> tuple[float, float]:
+    """`tensions` on Python floats (z: the 32 floats of eq. 1, u: the 6 of (u1, u2)): the flight's
+    once-per-cycle estimate, where numpy's per-call overhead on 3-vectors was most of the cost.
+    The same closed form term by term (tensions_from_forces is the reference; equal to it to
+    rounding: tests/core/test_control_fast_path.py)."""
+    m, J = params.m, params.J
+    v1, v2 = params.vehicles
+    m1, m2, d1, d2, l1, l2 = v1.mass, v2.mass, v1.d, v2.d, v1.cable_length, v2.cable_length
+    px, py, pz, nx, ny, nz = z[0], z[1], z[2], z[3], z[4], z[5]
+    vx, vy, vz, wx, wy, wz = z[12], z[13], z[14], z[15], z[16], z[17]
+    # n_i = (p_i - (p + d_i n)) / l_i, the cable directions
+    a1x, a1y, a1z = (
+        (z[6] - (px + d1 * nx)) / l1,
+        (z[7] - (py + d1 * ny)) / l1,
+        (z[8] - (pz + d1 * nz)) / l1,
+    )
+    a2x, a2y, a2z = (
+        (z[9] - (px + d2 * nx)) / l2,
+        (z[10] - (py + d2 * ny)) / l2,
+        (z[11] - (pz + d2 * nz)) / l2,
+    )
+    # ubar_i = (u_i . r_i) r_i
+    r1x, r1y, r1z, r2x, r2y, r2z = z[24], z[25], z[26], z[27], z[28], z[29]
+    k1 = u[0] * r1x + u[1] * r1y + u[2] * r1z
+    k2 = u[3] * r2x + u[4] * r2y + u[5] * r2z
+    # a = n x n1, b = n x n2
+    ax, ay, az = ny * a1z - nz * a1y, nz * a1x - nx * a1z, nx * a1y - ny * a1x
+    bx, by, bz = ny * a2z - nz * a2y, nz * a2x - nx * a2z, nx * a2y - ny * a2x
+    M11 = m / m1 + 1.0 + m * d1 * d1 / J * (ax * ax + ay * ay + az * az)
+    M22 = m / m2 + 1.0 + m * d2 * d2 / J * (bx * bx + by * by + bz * bz)
+    M12 = (a1x * a2x + a1y * a2y + a1z * a2z) + m * d1 * d2 / J * (ax * bx + ay * by + az * bz)
+    ww = wx * wx + wy * wy + wz * wz
+    # w x n, for the cable rates v_i - (v + d_i S(w) n)
+    sx, sy, sz = wy * nz - wz * ny, wz * nx - wx * nz, wx * ny - wy * nx
+    q1x, q1y, q1z = z[18] - (vx + d1 * sx), z[19] - (vy + d1 * sy), z[20] - (vz + d1 * sz)
+    q2x, q2y, q2z = z[21] - (vx + d2 * sx), z[22] - (vy + d2 * sy), z[23] - (vz + d2 * sz)
+    rhs1 = (
+        m / m1 * (a1x * (k1 * r1x) + a1y * (k1 * r1y) + a1z * (k1 * r1z))
+        + m * (q1x * q1x + q1y * q1y + q1z * q1z) / l1
+        + m * ww * d1 * (nx * a1x + ny * a1y + nz * a1z)
+    )
+    rhs2 = (
+        m / m2 * (a2x * (k2 * r2x) + a2y * (k2 * r2y) + a2z * (k2 * r2z))
+        + m * (q2x * q2x + q2y * q2y + q2z * q2z) / l2
+        + m * ww * d2 * (nx * a2x + ny * a2y + nz * a2z)
+    )
+    det = M11 * M22 - M12 * M12
+    return (M22 * rhs1 - M12 * rhs2) / det, (M11 * rhs2 - M12 * rhs1) / det
 
 
 @dataclass(frozen=True, slots=True)

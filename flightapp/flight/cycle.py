@@ -31,11 +31,11 @@ from flightapp.core.control import (
     ControlOutput,
     ReferenceRates,
     SaturationFlags,
+    control_law_floats,
     control_law_tracking,
-    vehicle_reference_positions,
     xi_star_saturated,
 )
-from flightapp.core.params import BarReference, ControllerConfig
+from flightapp.core.params import BarReference, ControllerConfig, SystemParams
 from flightapp.core.thrust import ThrustModel
 from flightapp.flight.estimator import StateEstimate
 from flightapp.flight.setpoints import AttitudeThrustSetpoint, force_to_setpoint
@@ -43,6 +43,7 @@ from flightapp.frames import wrap_pi
 
 FloatArray = NDArray[np.floating]
 ZERO3 = np.zeros(3)
+Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,8 +110,8 @@ class FlightController:
     def _integrate(
         self,
         t: float,
-        z: FloatArray,
-        targets: tuple[FloatArray, FloatArray],
+        z: list[float],
+        targets: tuple[Vec3, Vec3],
         cmd: MotionCommand,
     ) -> None:
         if self._t_last is None:
@@ -121,7 +122,7 @@ class FlightController:
         if not cmd.integrate or dt <= 0.0 or dt > 0.5:  # a gap longer than 0.5 s is not integrated
             return
         for i in (0, 1):
-            err = float(z[M.POS[i]][2] - (targets[i][2] + cmd.offsets[i][2]))
+            err = z[8 + 3 * i] - (targets[i][2] + float(cmd.offsets[i][2]))  # e3 . p_i
             nxt = self.xi[i] + dt * err
             if abs(nxt) <= self.xi_limit or abs(nxt) < abs(self.xi[i]):
                 self.xi[i] = nxt
@@ -155,77 +156,122 @@ class FlightController:
     ) -> tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint]:
         """The first half of a cycle: the law, the integrators and both setpoints, all the
         runtime needs before it sends. `step_finish` must follow before the next cycle: it
-        computes the rest of the CycleOutput (tensions, cable lengths, errors)."""
+        computes the rest of the CycleOutput (tensions, cable lengths, errors).
+
+        On Python floats (the state as est.z_floats, the law as core.control.control_law_floats):
+        numpy's per-call overhead on 3-vectors was most of a cycle's cost; the array forms
+        (est.z, control_law_tracking) give the same numbers to rounding."""
         ref = cmd.reference
-        z = est.z((self.xi[0], self.xi[1]))
-        targets = vehicle_reference_positions(self.cfg.params, ref)
+        z = est.z_floats((self.xi[0], self.xi[1]))
+        targets = _reference_positions(self.cfg.params, ref)
         if cmd.integral_load is None:
             self._integrate(t, z, targets, cmd)
         else:
             self._preload(t, cmd)
         z_law = z.copy()
         for i in (0, 1):
-            # subtracting the shared zero offset is exact: skip its numpy calls
+            # subtracting the shared zero offset is exact: skip it
             if cmd.offsets[i] is not ZERO3:
-                z_law[M.POS[i]] -= cmd.offsets[i]
+                o = 6 + 3 * i  # p_i
+                ox, oy, oz = np.asarray(cmd.offsets[i], dtype=float).tolist()
+                z_law[o], z_law[o + 1], z_law[o + 2] = z[o] - ox, z[o + 1] - oy, z[o + 2] - oz
             if cmd.offset_rates[i] is not ZERO3:
-                z_law[M.VEL[i]] -= cmd.offset_rates[i]
+                o = 18 + 3 * i  # v_i
+                ox, oy, oz = np.asarray(cmd.offset_rates[i], dtype=float).tolist()
+                z_law[o], z_law[o + 1], z_law[o + 2] = z[o] - ox, z[o + 1] - oy, z[o + 2] - oz
         z_law[M.XI1] = self.xi[0] * cmd.integral_scale
         z_law[M.XI2] = self.xi[1] * cmd.integral_scale
         cfg = self.cfg
+        m_hat = cfg.m_hat
         if cmd.load_fraction != 1.0:
-            cfg = replace(cfg, m_hat=cfg.m_hat * min(1.0, max(0.0, cmd.load_fraction)))
-        out: ControlOutput = control_law_tracking(z_law, ref, cmd.reference_rates, cfg)
+            m_hat = cfg.m_hat * min(1.0, max(0.0, cmd.load_fraction))
+        out: ControlOutput
+        if cmd.reference_rates.is_zero:  # the paper's law (control_law_tracking's own shortcut)
+            out = control_law_floats(z_law, ref, cfg, m_hat)
+        else:
+            if m_hat != cfg.m_hat:
+                cfg = replace(cfg, m_hat=m_hat)
+            out = control_law_tracking(np.array(z_law), ref, cmd.reference_rates, cfg)
         if cmd.yaw_hold is not None:
             self._yaw_hold = cmd.yaw_hold
         if self._yaw_hold is None:
             self._yaw_hold = (est.vehicle_yaw(0), est.vehicle_yaw(1))
-        sps = []
-        for i in (0, 1):
-            lim = self.limits[i]
-            sps.append(
-                force_to_setpoint(
-                    out.u(i),
-                    est.vehicles[i].rotation[:, 2],
-                    self._yaw_hold[i],
-                    lim.thrust_model,
-                    lim.max_tilt,
-                    self.yaw_offsets[i],
-                    lim.min_thrust,
-                )
-            )
-        setpoints = (sps[0], sps[1])
-        self._pending = _Pending(t, est, cmd, z, out, setpoints, targets, (self.xi[0], self.xi[1]))
+        u = out.u_world.tolist()
+        l0, l1 = self.limits
+        y0, y1 = self._yaw_hold
+        setpoints = (
+            force_to_setpoint(
+                u[0:3],
+                z[24:27],
+                y0,
+                l0.thrust_model,
+                l0.max_tilt,
+                self.yaw_offsets[0],
+                l0.min_thrust,
+            ),
+            force_to_setpoint(
+                u[3:6],
+                z[27:30],
+                y1,
+                l1.thrust_model,
+                l1.max_tilt,
+                self.yaw_offsets[1],
+                l1.min_thrust,
+            ),
+        )
+        self._pending = _Pending(
+            t, est, cmd, z, u, out, setpoints, targets, (self.xi[0], self.xi[1])
+        )
         return setpoints
 
     def step_finish(self) -> CycleOutput:
-        """The second half of the cycle `step_setpoints` began: what only observers need."""
+        """The second half of the cycle `step_setpoints` began: what only observers need (on
+        floats too: core.model.tensions_floats, the paper formula)."""
         p = self._pending
         if p is None:
             raise RuntimeError("step_finish without step_setpoints")
         self._pending = None
-        z, out, est, cmd, targets = p.z, p.out, p.est, p.cmd, p.targets
+        z, out, cmd, targets = p.z, p.out, p.cmd, p.targets
+        params = self.cfg.params
         ref = cmd.reference
-        tensions = M.tensions(z, out.u_world, self.cfg.params)
-        cables = tuple(
-            math.sqrt(float(q @ q)) for q in (M.cable_vector(z, self.cfg.params, i) for i in (0, 1))
-        )
-        n = est.n
-        verr = tuple(
-            float(np.linalg.norm(z[M.POS[i]] - targets[i] - cmd.offsets[i])) for i in (0, 1)
-        )
+        t1, t2 = M.tensions_floats(z, p.u, params)
+        px, py, pz, nx, ny, nz = z[0:6]
+        cables = []
+        verr = []
+        for i, vp in enumerate(params.vehicles):
+            o, d = 6 + 3 * i, vp.d
+            qx, qy, qz = z[o] - (px + d * nx), z[o + 1] - (py + d * ny), z[o + 2] - (pz + d * nz)
+            cables.append(math.sqrt(qx * qx + qy * qy + qz * qz))
+            tx, ty, tz = targets[i]
+            off = cmd.offsets[i]
+            ox, oy, oz = (0.0, 0.0, 0.0) if off is ZERO3 else np.asarray(off, dtype=float).tolist()
+            ex, ey, ez = z[o] - tx - ox, z[o + 1] - ty - oy, z[o + 2] - tz - oz
+            verr.append(math.sqrt(ex * ex + ey * ey + ez * ez))
+        rx, ry, rz = ref.position
         return CycleOutput(
             t=p.t,
             u_world=out.u_world,
             setpoints=p.setpoints,
             saturation=out.saturation,
             xi=p.xi,
-            tensions=np.asarray(tensions, dtype=float),
+            tensions=np.array((t1, t2)),
             cable_length_measured=(cables[0], cables[1]),
-            position_error=est.bar.position - np.asarray(ref.position),
-            yaw_error=wrap_pi(math.atan2(float(n[1]), float(n[0])) - ref.yaw),
+            position_error=np.array((px - rx, py - ry, pz - rz)),
+            yaw_error=wrap_pi(math.atan2(ny, nx) - ref.yaw),
             vehicle_errors=(verr[0], verr[1]),
         )
+
+
+def _reference_positions(params: SystemParams, ref: BarReference) -> tuple[Vec3, Vec3]:
+    """core.control.vehicle_reference_positions (p_i* = p* + R_z(psi*) d_i e1 + l_i e3) as float
+    tuples, the same arithmetic."""
+    c, s = math.cos(ref.yaw), math.sin(ref.yaw)
+    px, py, pz = ref.position
+    v1, v2 = params.vehicles
+    return (
+        (px + c * v1.d, py + s * v1.d, pz + v1.cable_length),
+        (px + c * v2.d, py + s * v2.d, pz + v2.cable_length),
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,8 +281,9 @@ class _Pending:
     t: float
     est: StateEstimate
     cmd: MotionCommand
-    z: FloatArray
+    z: list[float]  # the measured state (eq. 1), est.z_floats
+    u: list[float]  # out.u_world's floats
     out: ControlOutput
     setpoints: tuple[AttitudeThrustSetpoint, AttitudeThrustSetpoint]
-    targets: tuple[FloatArray, FloatArray]
+    targets: tuple[Vec3, Vec3]  # p_i* [m], world
     xi: tuple[float, float]

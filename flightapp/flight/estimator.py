@@ -30,7 +30,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flightapp import frames
-from flightapp.core import model as M
 
 FloatArray = NDArray[np.floating]
 
@@ -117,17 +116,26 @@ class StateEstimate:
 
     def z(self, xi: tuple[float, float]) -> FloatArray:
         """Assemble the paper's 32-vector (eq. 1)."""
-        z = np.zeros(M.STATE_DIM)
-        z[M.P] = self.bar.position
-        z[M.N] = self.n
-        z[M.V] = self.bar.velocity
-        z[M.W] = self.omega
-        for i in (0, 1):
-            z[M.POS[i]] = self.vehicles[i].position
-            z[M.VEL[i]] = self.vehicles[i].velocity
-            z[M.THR[i]] = self.vehicles[i].rotation[:, 2]
-        z[M.XI1], z[M.XI2] = xi
-        return z
+        return np.array(self.z_floats(xi))
+
+    def z_floats(self, xi: tuple[float, float]) -> list[float]:
+        """The paper's 32-vector (eq. 1) as Python floats, in M's layout (p, n, p1, p2, v, w, v1,
+        v2, r1, r2, xi1, xi2): what the control cycle computes on (no numpy per 3-vector)."""
+        b, (v1, v2) = self.bar, self.vehicles
+        return [
+            *b.position.tolist(),
+            *self.n.tolist(),
+            *v1.position.tolist(),
+            *v2.position.tolist(),
+            *b.velocity.tolist(),
+            *self.omega.tolist(),
+            *v1.velocity.tolist(),
+            *v2.velocity.tolist(),
+            *v1.rotation[:, 2].tolist(),
+            *v2.rotation[:, 2].tolist(),
+            float(xi[0]),
+            float(xi[1]),
+        ]
 
     def vehicle_yaw(self, i: int) -> float:
         R = self.vehicles[i].rotation

@@ -12,6 +12,7 @@ quaternion (NED/FRD) and a normalized collective thrust.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,9 +51,16 @@ def limit_tilt(direction: FloatArray, max_tilt: float) -> tuple[FloatArray, bool
     return out, True
 
 
+def _floats3(v: Sequence[float] | FloatArray) -> list[float]:
+    """A 3-vector's components as Python floats (a list of floats, the cycle's own form, as is)."""
+    if type(v) is list:
+        return v
+    return np.asarray(v, dtype=float).tolist()  # type: ignore[no-any-return]
+
+
 def force_to_setpoint(
-    u_world: FloatArray,
-    r_measured_world: FloatArray | None,
+    u_world: Sequence[float] | FloatArray,
+    r_measured_world: Sequence[float] | FloatArray | None,
     yaw_enu: float,
     thrust_model: ThrustModel,
     max_tilt: float,
@@ -65,7 +73,7 @@ def force_to_setpoint(
     before the setpoints are sent; numpy's per-call overhead on such small arrays was most of its
     cost): the same conversions as flightapp.frames (rot_enu_flu_to_ned_frd, euler_zyx_from_rot,
     rot_to_quat), equal to them to rounding (tests/flight/test_setpoints.py)."""
-    ux, uy, uz = np.asarray(u_world, dtype=float).tolist()
+    ux, uy, uz = _floats3(u_world)
     un = math.sqrt(ux * ux + uy * uy + uz * uz)
     if un < 1e-9 or not (math.isfinite(ux) and math.isfinite(uy) and math.isfinite(uz)):
         dx, dy, dz = 0.0, 0.0, 1.0
@@ -87,16 +95,14 @@ def force_to_setpoint(
     if r_measured_world is None:
         rx, ry, rz = dx, dy, dz
     else:
-        rx, ry, rz = np.asarray(r_measured_world, dtype=float).tolist()
+        rx, ry, rz = _floats3(r_measured_world)
     U = (ux * rx + uy * ry + uz * rz) if un >= 1e-9 else 0.0
     lo, hi = max(min_thrust, 0.0), thrust_model.max_thrust
     saturated = not (lo <= U <= hi)
     U_c = min(hi, max(lo, U))
     throttle = thrust_model.throttle(U_c)
     # body axes (FLU) in ENU: the columns of frames.thrust_dir_yaw_to_rot
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = frames.thrust_dir_yaw_to_rot(
-        np.array((dx, dy, dz)), yaw_enu
-    ).tolist()
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = frames.thrust_dir_yaw_axes(dx, dy, dz, yaw_enu)
     if yaw_offset != 0.0:  # R_z(yaw_offset) @ R
         c, s = math.cos(yaw_offset), math.sin(yaw_offset)
         a00, a01, a02, a10, a11, a12 = (

@@ -12,7 +12,7 @@ from flightapp.core.control import xi_star, xi_star_saturated
 from flightapp.core.gains import PAPER_RECOMMENDED_BASE, design_gains
 from flightapp.core.params import BarReference, ControllerConfig, Saturations, SystemParams
 from flightapp.core.thrust import ThrustModel
-from flightapp.flight.cycle import FlightController, MotionCommand, VehicleLimits
+from flightapp.flight.cycle import ZERO3, FlightController, MotionCommand, VehicleLimits
 from tests.flight.closed_loop import simulate
 
 REF = BarReference(position=(0.4, -0.5, 0.4), yaw=math.pi / 2)
@@ -182,3 +182,95 @@ def test_integral_load_respects_the_integral_saturation(paper_params: SystemPara
     np.testing.assert_allclose(out.xi, expected, rtol=1e-12)
     heavy = _one_cycle(ctrl, z, MotionCommand(REF, integral_load=10 * paper_params.m))
     assert max(abs(x) for x in heavy.xi) == pytest.approx(ctrl.xi_limit)
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_the_float_cycle_equals_the_array_formulas(
+    paper_params: SystemParams, moving: bool
+) -> None:
+    """step_setpoints / step_finish compute on floats (est.z_floats, control_law_floats,
+    tensions_floats); they must give what the array forms give (est.z, control_law_tracking,
+    M.tensions, force_to_setpoint on arrays), to rounding, with offsets, a scaled feedforward
+    and the integral scale of the profile's phases."""
+    from dataclasses import replace
+
+    from flightapp import frames
+    from flightapp.core.control import (
+        ReferenceRates,
+        control_law_tracking,
+        vehicle_reference_positions,
+    )
+    from flightapp.flight.estimator import BodyEstimate, StateEstimate
+    from flightapp.flight.setpoints import force_to_setpoint
+    from tests.core.states import random_manifold_state
+
+    rng = np.random.default_rng(5)
+    for k in range(200):
+        cfg, ctrl = _controller(paper_params, m_hat=paper_params.m * 0.8)
+        z = random_manifold_state(rng, paper_params, speed=0.3, upward_cables=True)
+        bodies = [
+            BodyEstimate(
+                z[sl].copy(),
+                z[vl].copy(),
+                frames.thrust_dir_yaw_to_rot(z[rl], float(rng.uniform(-3, 3))),
+                0.0,
+                True,
+            )
+            for sl, vl, rl in ((M.P, M.V, M.THR[0]), (M.P1, M.V1, M.THR[0]), (M.P2, M.V2, M.THR[1]))
+        ]
+        est = StateEstimate(
+            0.5, bodies[0], (bodies[1], bodies[2]), z[M.N].copy(), z[M.W].copy(), True
+        )
+        ref = BarReference(tuple(rng.normal(0.0, 1.0, 3)), float(rng.uniform(-3.0, 3.0)))
+        rates = (
+            ReferenceRates(tuple(rng.normal(0, 0.3, 3)), tuple(rng.normal(0, 0.3, 3)), 0.2, 0.1)
+            if moving
+            else ReferenceRates()
+        )
+        zero = k % 4 == 0  # the shared zero offsets (skipped) and real ones
+        offs = (rng.normal(0, 0.2, 3), rng.normal(0, 0.2, 3))
+        cmd = MotionCommand(
+            ref,
+            offsets=(ZERO3, ZERO3) if zero else offs,
+            offset_rates=(ZERO3, ZERO3) if zero else (offs[1], offs[0]),
+            load_fraction=1.0 if zero else float(rng.uniform(0.0, 1.0)),
+            integral_scale=float(rng.uniform(0.0, 1.0)),
+            yaw_hold=(0.3, -1.0),
+            reference_rates=rates,
+        )
+        ctrl.xi = [float(x) for x in rng.normal(0.0, 0.1, 2)]
+        out = ctrl.step(0.5, est, cmd)
+        # the array forms
+        zw = est.z((ctrl.xi[0], ctrl.xi[1]))
+        np.testing.assert_array_equal(zw[M.P1], z[M.P1])
+        zl = zw.copy()
+        for i in (0, 1):
+            zl[M.POS[i]] -= cmd.offsets[i]
+            zl[M.VEL[i]] -= cmd.offset_rates[i]
+            zl[M.XI[i]] = ctrl.xi[i] * cmd.integral_scale
+        law = control_law_tracking(
+            zl, ref, rates, replace(cfg, m_hat=cfg.m_hat * cmd.load_fraction)
+        )
+        np.testing.assert_allclose(out.u_world, law.u_world, rtol=1e-13, atol=1e-12)
+        assert out.saturation == law.saturation
+        np.testing.assert_allclose(
+            out.tensions, M.tensions(zw, law.u_world, paper_params), rtol=1e-12, atol=1e-9
+        )
+        targets = vehicle_reference_positions(paper_params, ref)
+        for i in (0, 1):
+            q = M.cable_vector(zw, paper_params, i)
+            assert out.cable_length_measured[i] == pytest.approx(float(np.sqrt(q @ q)), rel=1e-14)
+            verr = float(np.linalg.norm(zw[M.POS[i]] - targets[i] - cmd.offsets[i]))
+            assert out.vehicle_errors[i] == pytest.approx(verr, rel=1e-12, abs=1e-15)
+            lim = ctrl.limits[i]
+            yaw = (0.3, -1.0)[i]
+            r = est.vehicles[i].rotation[:, 2]
+            sp = force_to_setpoint(law.u(i), r, yaw, lim.thrust_model, lim.max_tilt)
+            got = out.setpoints[i]
+            np.testing.assert_allclose(got.q_ned_frd, sp.q_ned_frd, rtol=0, atol=1e-12)
+            assert got.thrust == pytest.approx(sp.thrust, rel=1e-12)
+            assert (got.tilt_limited, got.thrust_saturated) == (
+                sp.tilt_limited,
+                sp.thrust_saturated,
+            )
+        np.testing.assert_array_equal(out.position_error, zw[M.P] - np.asarray(ref.position))

@@ -206,6 +206,12 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 
+def _floats(v: Sequence[float] | FloatArray) -> list[float]:
+    """A pose's components as Python floats: an array's through tolist (one call, not one numpy
+    scalar per component), anything else component by component."""
+    return list(map(float, v.tolist() if type(v) is np.ndarray else v))
+
+
 def rotation_angle(q_a: Quat, q_b: Quat) -> float:
     """Angle [rad] of the rotation between two unit quaternions; q and -q are the same rotation."""
     d = abs(q_a[0] * q_b[0] + q_a[1] * q_b[1] + q_a[2] * q_b[2] + q_a[3] * q_b[3])
@@ -277,11 +283,15 @@ class MocapEstimator:
     def _update_body(self, k: int, t: float, pose: Pose) -> str:
         # plain floats: this runs for every body of every frame (numpy on 3-vectors is slower)
         try:
-            px, py, pz = (float(c) for c in pose.position)
-            qw, qx, qy, qz = (float(c) for c in pose.q_wxyz)
+            px, py, pz = _floats(pose.position)
+            qw, qx, qy, qz = _floats(pose.q_wxyz)
         except (TypeError, ValueError):  # not a 3-vector and a 4-vector
             return self._reject(k, t, GateReason.NON_FINITE)
-        if not all(map(math.isfinite, (px, py, pz, qw, qx, qy, qz))):
+        # one sum is finite when every term is (the usual frame); only when it is not (NaN, inf,
+        # or finite terms that overflow) is each term judged
+        if not math.isfinite(px + py + pz + qw + qx + qy + qz) and not all(
+            map(math.isfinite, (px, py, pz, qw, qx, qy, qz))
+        ):
             return self._reject(k, t, GateReason.NON_FINITE)
         qn = math.hypot(qw, qx, qy, qz)  # no overflow for huge components
         if abs(qn - 1.0) > 0.1:

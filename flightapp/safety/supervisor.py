@@ -115,8 +115,14 @@ class Rule:
 
 
 def _any_vehicle(o: Observations, pred: Callable[[VehicleObs], bool], what: str) -> str | None:
-    bad = [o.ids[i] for i, v in enumerate(o.vehicles) if pred(v)]
-    return f"{', '.join(bad)}: {what}" if bad else None
+    # both vehicles judged, the names listed only when one is bad: this runs for a dozen rules
+    # every control cycle, and nearly always finds nothing
+    v1, v2 = o.vehicles
+    bad1, bad2 = pred(v1), pred(v2)
+    if not (bad1 or bad2):
+        return None
+    bad = [name for name, b in zip(o.ids, (bad1, bad2), strict=True) if b]
+    return f"{', '.join(bad)}: {what}"
 
 
 def _in_flight(pred: Callable[[VehicleObs, Limits], bool], what: str) -> Condition:
@@ -135,7 +141,10 @@ def _outside(
     return (
         p[2] < floor
         or p[2] > hi[2] + margin
-        or any(p[k] < lo[k] - margin or p[k] > hi[k] + margin for k in range(2))
+        or p[0] < lo[0] - margin
+        or p[0] > hi[0] + margin
+        or p[1] < lo[1] - margin
+        or p[1] > hi[1] + margin
     )
 
 
@@ -450,16 +459,19 @@ class Supervisor:
     _latched_cause: str = ""
     _latched_at: float | None = None
     history: list[Decision] = field(default_factory=list)
+    _last: Decision | None = None  # the last update's answer
 
     def update(self, o: Observations) -> Decision:
         active: list[tuple[Rule, str, float]] = []
+        lim, since, t = self.limits, self._since, o.t
         for rule in self.rules:
-            cause = rule.condition(o, self.limits)
+            cause = rule.condition(o, lim)
             if cause is None:
-                self._since.pop(rule.name, None)
+                if since:  # nearly always empty in a flight: no lookup per rule
+                    since.pop(rule.name, None)
                 continue
-            t0 = self._since.setdefault(rule.name, o.t)
-            if o.t - t0 >= rule.debounce_s(self.limits):
+            t0 = since.setdefault(rule.name, t)
+            if t - t0 >= rule.debounce_s(lim):
                 active.append((rule, cause, t0))
         new = False
         if (
@@ -491,14 +503,27 @@ class Supervisor:
                 "",
                 None,
             )
-        d = Decision(
-            self._latched,
-            self._latched_rule,
-            self._latched_cause,
-            self._latched_at,
-            new,
-            tuple(r.name for r, _, _ in active),
-        )
+        names = tuple(r.name for r, _, _ in active)
+        d = self._last
+        if (
+            new
+            or d is None
+            or d.new
+            or d.active != names
+            or d.response != self._latched
+            or d.rule != self._latched_rule
+            or d.cause != self._latched_cause
+            or d.detected_at != self._latched_at
+        ):  # else the same decision as the last update's (frozen): not built again each cycle
+            d = Decision(
+                self._latched,
+                self._latched_rule,
+                self._latched_cause,
+                self._latched_at,
+                new,
+                names,
+            )
+            self._last = d
         if new:
             self.history.append(d)
         return d

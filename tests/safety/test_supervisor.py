@@ -262,3 +262,36 @@ def test_docs_safety_table_is_generated_from_the_rules() -> None:
         timeout=60,
     )
     assert r.returncode == 0, r.stderr
+
+
+def test_an_unchanged_decision_is_reused_and_every_change_gives_a_new_one() -> None:
+    """update() hands back the last Decision while nothing in it changed (it runs every control
+    cycle); a rule becoming active, the escalation itself, the update after it and an operator
+    resume each give a new one with the right fields."""
+    sup = Supervisor(LIM)
+    first = sup.update(nominal(0.0))
+    assert sup.update(nominal(0.01)) is first
+    assert (first.response, first.rule, first.new, first.active) == (Response.OK, "", False, ())
+    late = bar(loop_gap_s=0.1)  # loop_late: a warning without debounce
+    w = sup.update(late(nominal(0.02)))
+    assert w is not first
+    assert (w.response, w.rule, w.new, w.active) == (
+        Response.WARN,
+        "loop_late",
+        True,
+        ("loop_late",),
+    )
+    w2 = sup.update(late(nominal(0.03)))
+    assert w2 is not w and not w2.new and w2.active == ("loop_late",)
+    assert sup.update(late(nominal(0.04))) is w2
+    cleared = sup.update(nominal(0.05))  # warnings clear with their cause
+    assert (cleared.response, cleared.active) == (Response.OK, ())
+    t = 0.06
+    while sup.response != Response.HOLD:
+        sup.update(bar(position_error_m=1.0)(nominal(t)))
+        t += 0.01
+    held = sup.update(nominal(t))
+    assert held.response == Response.HOLD and held.active == ()
+    assert sup.operator_resume()
+    resumed = sup.update(nominal(t + 0.01))
+    assert resumed is not held and (resumed.response, resumed.rule) == (Response.OK, "")

@@ -5,8 +5,8 @@ runtime calls it (flightapp/runtime/control.py, runtime/supervision.py):
 - step_setpoints: FlightController.step_setpoints (the law, xi, both setpoints: what the
   runtime needs before it sends);
 - step_finish: FlightController.step_finish (tensions, cable lengths, errors: after the send);
-- supervisor: runtime.supervision.observe (the Observations of the cycle's result) +
-  Supervisor.update (the rules table), what the runtime's per-cycle supervise does.
+- observe: runtime.supervision.observe (the Observations of the cycle's result) and
+- supervisor: Supervisor.update (the rules table): what the runtime's per-cycle supervise does.
 
     .venv/bin/python tools/bench_cycle.py [--cycles N] [--runs R] [--baseline-src DIR] [--json OUT]
 
@@ -55,7 +55,7 @@ from flightapp.safety.supervisor import Supervisor
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSION = ROOT / "missions" / "paper_experiment.yaml"
-PARTS = ("estimator", "step_setpoints", "step_finish", "supervisor")
+PARTS = ("estimator", "step_setpoints", "step_finish", "observe", "supervisor")
 RATE_HZ = 250.0
 
 
@@ -107,7 +107,7 @@ class _Bench:
         )
         return t, MocapObservation(self.k, self.k, t, t, 0.0, poses[0], (poses[1], poses[2]))
 
-    def cycle(self, t: float, obs: MocapObservation) -> tuple[float, float, float, float, float]:
+    def cycle(self, t: float, obs: MocapObservation) -> tuple[float, ...]:
         """One cycle, timed: perf_counter at the start and after each part."""
         t0 = time.perf_counter()
         est = self.est
@@ -122,10 +122,11 @@ class _Bench:
         st = self.status
         o = observe(res, (st, st), (True, True), Phase.PLAN, True, (0.0, 0.0), self.geometry, t)
         assert o is not None
-        self.supervisor.update(o)
         t4 = time.perf_counter()
+        self.supervisor.update(o)
+        t5 = time.perf_counter()
         self.result = res
-        return t0, t1, t2, t3, t4
+        return t0, t1, t2, t3, t4, t5
 
 
 def measure(cycles: int, runs: int, alloc_cycles: int) -> dict[str, Any]:
@@ -141,7 +142,7 @@ def measure(cycles: int, runs: int, alloc_cycles: int) -> dict[str, Any]:
         for _ in range(cycles):
             t, obs = b.frame()
             stamps = b.cycle(t, obs)
-            times.append(stamps[4] - stamps[0])
+            times.append(stamps[-1] - stamps[0])
             for j, p in enumerate(PARTS):
                 split[p].append(stamps[j + 1] - stamps[j])
         times.sort()

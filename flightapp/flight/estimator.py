@@ -85,6 +85,15 @@ class AlphaBeta:
             return  # duplicate or out-of-order frame: keep the newer estimate
         a, b = self.alpha, self.beta / dt
         xs, vs = self.xs, self.vs
+        if len(xs) == 3 and type(x_meas) is tuple:  # a position or an axis, every frame: unrolled
+            m0, m1, m2 = x_meas
+            v0, v1, v2 = vs
+            p0, p1, p2 = xs[0] + v0 * dt, xs[1] + v1 * dt, xs[2] + v2 * dt
+            r0, r1, r2 = float(m0) - p0, float(m1) - p1, float(m2) - p2
+            self.xs = [p0 + a * r0, p1 + a * r1, p2 + a * r2]
+            self.vs = [v0 + b * r0, v1 + b * r1, v2 + b * r2]
+            self.t = t
+            return
         for j, m in enumerate(x_meas):
             v = vs[j]
             pred = xs[j] + v * dt

@@ -1,7 +1,8 @@
-"""control_law has a float fast path for real states (the flight's per-cycle call, control_law_floats);
-it must equal the array path (to_reference_frame + pid_local + feedforward, the form the analysis differentiates)
-to rounding, with the same saturation flags, saturated or not, for any reference (Remark 1). So
-must the tensions' float form (model.tensions_floats) the closed form after eq. 9."""
+"""control_law has a float fast path for real states (the flight's per-cycle call,
+control_law_floats); it must equal the array path (to_reference_frame + pid_local + feedforward,
+the form the analysis differentiates) to rounding, with the same saturation flags, saturated or
+not, for any reference (Remark 1). So must the tensions' float form (model.tensions_floats) equal
+the closed form after eq. 9."""
 
 from __future__ import annotations
 

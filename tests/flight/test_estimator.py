@@ -326,3 +326,19 @@ def test_freeze_detection_is_off_by_default_for_noise_free_synthetic_input() -> 
     est = MocapEstimator(rate_hz=100.0)
     pose = Pose(np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]))
     assert all(est.update(k / 100.0, pose, pose, pose) == ("ok", "ok", "ok") for k in range(50))
+
+
+def test_the_unrolled_filter_step_equals_the_loop() -> None:
+    """AlphaBeta.update has an unrolled form for 3-vector tuples (each body, every frame); it must
+    give the loop's numbers bit for bit, with a variable frame interval."""
+    rng = np.random.default_rng(2)
+    fast, loop = AlphaBeta(3, 8.0, 250.0), AlphaBeta(3, 8.0, 250.0)
+    t = 0.0
+    for _ in range(500):
+        t += float(rng.uniform(0.002, 0.02))
+        x = tuple(float(c) for c in rng.normal(0.0, 1.0, 3))
+        fast.update(x, t)
+        loop.update(list(x), t)  # a list takes the loop
+        assert fast.xs == loop.xs
+        assert fast.vs == loop.vs
+    assert any(v != 0.0 for v in fast.vs)

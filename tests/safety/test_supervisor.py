@@ -282,7 +282,9 @@ def test_an_unchanged_decision_is_reused_and_every_change_gives_a_new_one() -> N
         ("loop_late",),
     )
     w2 = sup.update(late(nominal(0.03)))
-    assert w2 is not w and not w2.new and w2.active == ("loop_late",)
+    assert w2 is not w
+    assert not w2.new
+    assert w2.active == ("loop_late",)
     assert sup.update(late(nominal(0.04))) is w2
     cleared = sup.update(nominal(0.05))  # warnings clear with their cause
     assert (cleared.response, cleared.active) == (Response.OK, ())
@@ -291,7 +293,9 @@ def test_an_unchanged_decision_is_reused_and_every_change_gives_a_new_one() -> N
         sup.update(bar(position_error_m=1.0)(nominal(t)))
         t += 0.01
     held = sup.update(nominal(t))
-    assert held.response == Response.HOLD and held.active == ()
+    assert held.response == Response.HOLD
+    assert held.active == ()
     assert sup.operator_resume()
     resumed = sup.update(nominal(t + 0.01))
-    assert resumed is not held and (resumed.response, resumed.rule) == (Response.OK, "")
+    assert resumed is not held
+    assert (resumed.response, resumed.rule) == (Response.OK, "")

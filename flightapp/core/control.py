@@ -90,6 +90,9 @@ class SaturationFlags:
         return self.x or self.y or self.z or self.integral
 
 
+NO_SATURATION = SaturationFlags()
+
+
 def _beyond(x: Array | float, s: float | None) -> bool:
     return s is not None and abs(complex(x).real) > s
 
@@ -141,12 +144,12 @@ def _pid_terms(
         + g.kd_z * sat_fn(v[2], sats.d_z)
         + g.ki_z * sat_fn(xi, sats.i_z)
     )
-    flags = SaturationFlags(
-        x=_beyond(e[0], sats.p_x) or _beyond(v[0], sats.d_x),
-        y=_beyond(e[1], sats.p_y) or _beyond(v[1], sats.d_y) or _beyond(w_z, sats.omega_y),
-        z=_beyond(e[2], sats.p_z) or _beyond(v[2], sats.d_z),
-        integral=_beyond(xi, sats.i_z),
-    )
+    fx = _beyond(e[0], sats.p_x) or _beyond(v[0], sats.d_x)
+    fy = _beyond(e[1], sats.p_y) or _beyond(v[1], sats.d_y) or _beyond(w_z, sats.omega_y)
+    fz = _beyond(e[2], sats.p_z) or _beyond(v[2], sats.d_z)
+    fi = _beyond(xi, sats.i_z)
+    # nothing saturated (nearly every cycle): the shared all-False flags, not a new object
+    flags = SaturationFlags(fx, fy, fz, fi) if (fx or fy or fz or fi) else NO_SATURATION
     return ux, uy, uz, flags
 
 

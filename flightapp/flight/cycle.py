@@ -186,12 +186,14 @@ class FlightController:
         if cmd.load_fraction != 1.0:
             m_hat = cfg.m_hat * min(1.0, max(0.0, cmd.load_fraction))
         out: ControlOutput
-        if cmd.reference_rates.is_zero:  # the paper's law (control_law_tracking's own shortcut)
+        rates = cmd.reference_rates
+        # zero rates: the paper's law (control_law_tracking's own shortcut)
+        if rates is ZERO_RATES or rates.is_zero:
             out = control_law_floats(z_law, ref, cfg, m_hat)
         else:
             if m_hat != cfg.m_hat:
                 cfg = replace(cfg, m_hat=m_hat)
-            out = control_law_tracking(np.array(z_law), ref, cmd.reference_rates, cfg)
+            out = control_law_tracking(np.array(z_law), ref, rates, cfg)
         if cmd.yaw_hold is not None:
             self._yaw_hold = cmd.yaw_hold
         if self._yaw_hold is None:

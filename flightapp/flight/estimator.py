@@ -30,7 +30,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flightapp import frames
-from flightapp.core import model as M
 
 FloatArray = NDArray[np.floating]
 
@@ -86,6 +85,15 @@ class AlphaBeta:
             return  # duplicate or out-of-order frame: keep the newer estimate
         a, b = self.alpha, self.beta / dt
         xs, vs = self.xs, self.vs
+        if len(xs) == 3 and type(x_meas) is tuple:  # a position or an axis, every frame: unrolled
+            m0, m1, m2 = x_meas
+            v0, v1, v2 = vs
+            p0, p1, p2 = xs[0] + v0 * dt, xs[1] + v1 * dt, xs[2] + v2 * dt
+            r0, r1, r2 = float(m0) - p0, float(m1) - p1, float(m2) - p2
+            self.xs = [p0 + a * r0, p1 + a * r1, p2 + a * r2]
+            self.vs = [v0 + b * r0, v1 + b * r1, v2 + b * r2]
+            self.t = t
+            return
         for j, m in enumerate(x_meas):
             v = vs[j]
             pred = xs[j] + v * dt
@@ -117,17 +125,26 @@ class StateEstimate:
 
     def z(self, xi: tuple[float, float]) -> FloatArray:
         """Assemble the paper's 32-vector (eq. 1)."""
-        z = np.zeros(M.STATE_DIM)
-        z[M.P] = self.bar.position
-        z[M.N] = self.n
-        z[M.V] = self.bar.velocity
-        z[M.W] = self.omega
-        for i in (0, 1):
-            z[M.POS[i]] = self.vehicles[i].position
-            z[M.VEL[i]] = self.vehicles[i].velocity
-            z[M.THR[i]] = self.vehicles[i].rotation[:, 2]
-        z[M.XI1], z[M.XI2] = xi
-        return z
+        return np.array(self.z_floats(xi))
+
+    def z_floats(self, xi: tuple[float, float]) -> list[float]:
+        """The paper's 32-vector (eq. 1) as Python floats, in M's layout (p, n, p1, p2, v, w, v1,
+        v2, r1, r2, xi1, xi2): what the control cycle computes on (no numpy per 3-vector)."""
+        b, (v1, v2) = self.bar, self.vehicles
+        return [
+            *b.position.tolist(),
+            *self.n.tolist(),
+            *v1.position.tolist(),
+            *v2.position.tolist(),
+            *b.velocity.tolist(),
+            *self.omega.tolist(),
+            *v1.velocity.tolist(),
+            *v2.velocity.tolist(),
+            *v1.rotation[:, 2].tolist(),
+            *v2.rotation[:, 2].tolist(),
+            float(xi[0]),
+            float(xi[1]),
+        ]
 
     def vehicle_yaw(self, i: int) -> float:
         R = self.vehicles[i].rotation
@@ -196,6 +213,12 @@ FREEZE_FRAMES_LIVE = 10  # a live mocap stream: 10 identical frames (0.1 s at 10
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
+
+
+def _floats(v: Sequence[float] | FloatArray) -> list[float]:
+    """A pose's components as Python floats: an array's through tolist (one call, not one numpy
+    scalar per component), anything else component by component."""
+    return list(map(float, v.tolist() if type(v) is np.ndarray else v))
 
 
 def rotation_angle(q_a: Quat, q_b: Quat) -> float:
@@ -269,11 +292,15 @@ class MocapEstimator:
     def _update_body(self, k: int, t: float, pose: Pose) -> str:
         # plain floats: this runs for every body of every frame (numpy on 3-vectors is slower)
         try:
-            px, py, pz = (float(c) for c in pose.position)
-            qw, qx, qy, qz = (float(c) for c in pose.q_wxyz)
+            px, py, pz = _floats(pose.position)
+            qw, qx, qy, qz = _floats(pose.q_wxyz)
         except (TypeError, ValueError):  # not a 3-vector and a 4-vector
             return self._reject(k, t, GateReason.NON_FINITE)
-        if not all(map(math.isfinite, (px, py, pz, qw, qx, qy, qz))):
+        # one sum is finite when every term is (the usual frame); only when it is not (NaN, inf,
+        # or finite terms that overflow) is each term judged
+        if not math.isfinite(px + py + pz + qw + qx + qy + qz) and not all(
+            map(math.isfinite, (px, py, pz, qw, qx, qy, qz))
+        ):
             return self._reject(k, t, GateReason.NON_FINITE)
         qn = math.hypot(qw, qx, qy, qz)  # no overflow for huge components
         if abs(qn - 1.0) > 0.1:

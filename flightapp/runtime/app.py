@@ -244,6 +244,12 @@ class FlightRuntime:
         return self.clock.now() - self._t0
 
     def event(self, kind: EventKind, text: str) -> None:
+        # the profile's transitions first: an event of the sequencer (the hand-over) or the end
+        # may come before the next control cycle would have announced them
+        self.control.flush_transitions()
+        self._append_event(kind, text)
+
+    def _append_event(self, kind: EventKind, text: str) -> None:
         ev = FlightEvent(self.t_rel(), kind, text)
         self.events.append(ev)
         (log.warning if kind is EventKind.FAULT else log.info)(
@@ -355,9 +361,8 @@ class FlightRuntime:
         probe.watch_done()
 
     # -- what the control loop reports -----------------------------------------------------
-    def _phase_event(self, phase: Phase) -> None:
-        if self.profile.transitions:
-            self.event(EventKind.PHASE, f"{phase.value}: {self.profile.transitions[-1][2]}")
+    def _phase_event(self, phase: Phase, why: str) -> None:
+        self._append_event(EventKind.PHASE, f"{phase.value}: {why}")
 
     def _note_reacquired(self, verdicts: Verdicts) -> None:
         names = (self.receiver.bodies.bar, *self.receiver.bodies.vehicles)

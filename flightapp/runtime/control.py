@@ -96,13 +96,13 @@ class ControlLoop:
         # set after each frame handled: the vision task sends right after a cycle, never into one
         self.cycle_done = asyncio.Event()
         # observers of each cycle, in order: the phase events, the supervisor, the log record
-        self.on_phase: Callable[[Phase], None] = lambda ph: None
+        self.on_phase: Callable[[Phase, str], None] = lambda ph, why: None
         self.on_reacquired: Callable[[Verdicts], None] = lambda v: None
         self.supervise: Callable[[CycleResult], None] = lambda r: None
         self.on_record: Callable[[CycleResult], None] | None = None
         # each frame after our control stopped, until the sequencer saw everything at rest
         self.on_monitor: Callable[[CycleResult, FlightState], None] | None = None
-        self._phase_seen: Phase | None = None
+        self._transitions_seen = 0  # the profile's transitions already announced (on_phase)
 
     async def run(self) -> None:
         """Each newest frame: the estimator, then the cycle. They run in the receiver's own
@@ -184,9 +184,6 @@ class ControlLoop:
         probe = self.probe
         probe.cycle_started()
         phase = profile.phase
-        if phase is not self._phase_seen:
-            self._phase_seen = phase
-            self.on_phase(phase)
         cmd: MotionCommand | None
         if phase is Phase.PLAN and state.streams_profile:
             self.stats.plan_gaps.sent(t)
@@ -206,6 +203,8 @@ class ControlLoop:
         probe.setpoint_sent(1)
         latency = self.clock.now() - obs.t_arrival
         # -- both setpoints are on the wire: the rest is for observers ---------------------
+        if len(profile.transitions) != self._transitions_seen:
+            self.flush_transitions()
         out = out_prev
         if cmd is not None:
             out = self.controller.step_finish()
@@ -226,6 +225,16 @@ class ControlLoop:
             self.on_record(result)
             probe.record_built()
         return result
+
+    def flush_transitions(self) -> None:
+        """Announce the profile's transitions not announced yet, each once and in order: after a
+        cycle's sends (never before them), and by the runtime before any other event, so that
+        none is lost when no cycle follows it (the hand-over right after the profile landed)."""
+        tr = self.profile.transitions
+        while self._transitions_seen < len(tr):
+            _, phase, why = tr[self._transitions_seen]
+            self._transitions_seen += 1
+            self.on_phase(phase, why)
 
     def idle_setpoints(self, est: StateEstimate) -> SetpointPair:
         """Level attitude, zero thrust, current heading: what is streamed on the ground."""

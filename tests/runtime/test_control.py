@@ -201,3 +201,32 @@ def test_the_observations_are_a_pure_function_of_their_inputs() -> None:
     o3 = observe(res2, *args[1:])
     assert o3 is not None
     assert o3.loop_gap_s == 0.0
+
+
+def test_each_profile_transition_is_announced_once_in_order_after_the_sends() -> None:
+    """The phase events come from the profile's transitions, after the cycle's sends; a transition
+    no cycle followed (the hand-over right after the profile landed) is announced when the runtime
+    flushes them before its next event."""
+    rig = Rig()
+    seen: list[tuple[Phase, str, int]] = []
+    rig.loop.on_phase = lambda ph, why: seen.append((ph, why, len(rig.links[0].sent)))
+    rig.state = S.STARTING
+    _warm(rig)
+    assert seen == []  # nothing transitioned yet
+    rig.state = S.FLYING
+    rig.profile.begin_takeoff(rig.clock.now(), rig.loop.latest.est)  # type: ignore[union-attr]
+    n_before = len(rig.links[0].sent)
+    rig.cycle()
+    assert [s[0] for s in seen] == [Phase.TAKEOFF]
+    assert seen[0][2] == n_before + 1  # announced after this cycle's setpoint went out
+    rig.cycle()
+    assert len(seen) == 1  # once
+    rig.profile.request_land(rig.clock.now())  # TAKEOFF -> DESCEND between cycles
+    rig.state = S.LANDING  # ... and no cycle streams it
+    rig.cycle()
+    assert len(seen) == 1
+    rig.loop.flush_transitions()
+    assert len(seen) == 2
+    assert seen[1][1] == rig.profile.transitions[-1][2]
+    rig.loop.flush_transitions()
+    assert len(seen) == 2

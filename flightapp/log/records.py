@@ -40,6 +40,8 @@ if TYPE_CHECKING:
 # map. v2: a JSON Schema per channel from these types; /mocap/gate a list of bodies; absent optional
 # parts of /control written as null instead of left out. v3: the /monitor channel (the flight's end
 # after the control stopped, until at rest) and the summary's `end`; a v2 log is a v3 log without them.
+# The /link channel (1 Hz link figures) came within v3: a reader skips a channel it does not know
+# (read_log), so older v3 readers read such a log whole, and a v3 log without /link is just older.
 SCHEMA_VERSION = 3
 READABLE_VERSIONS = (1, 2, 3)
 
@@ -154,6 +156,43 @@ class MonitorRecord(_Record, frozen=True, kw_only=True):
     autopilots: tuple[AutopilotState, AutopilotState]
 
 
+class LinkFigures(_Record, frozen=True, kw_only=True):
+    """One vehicle's link in a /link record: the counters since the flight started
+    (flightapp.links.base.LinkTraffic; null where the backend cannot know them: MAVSDK owns its
+    transport) and the rates over the window since the previous /link record, against the
+    link's capacity per direction (the bandwidth budget, flightapp.safety.bandwidth)."""
+
+    vehicle: str
+    url: str
+    rx_packets: int
+    rx_bad: int
+    rx_lost: int | None  # gaps in the autopilot's sequence numbers: frames it sent, never here
+    tx_setpoints: int
+    tx_bytes: int | None
+    rx_bytes: int | None
+    tx_dropped_queue: int | None  # frames not sent: the outgoing queue was over its bound
+    queue_bytes: int | None  # waiting to be sent when sampled [B]
+    connects: int | None
+    disconnects: int | None
+    tx_bytes_per_s: F = None  # ground station -> autopilot [B/s]
+    rx_bytes_per_s: F = None
+    setpoints_per_s: F = None  # SET_ATTITUDE_TARGET sent [1/s] (one per control cycle)
+    rx_lost_per_s: F = None
+    tx_dropped_per_s: F = None
+    capacity_bytes_per_s: F = None  # per direction; null: the mission gives none (not checked)
+    tx_share: F = None  # tx_bytes_per_s / capacity_bytes_per_s
+    rx_share: F = None
+    max_share: float = 0.8  # link.max_link_share: the budget's allowed share
+
+
+class LinkRecord(_Record, frozen=True, kw_only=True):
+    """/link, at 1 Hz of the flight's clock and once at the end: both vehicles' links."""
+
+    t: float  # seconds since the flight started (as /event's t)
+    window_s: F  # the rates' window: since the previous /link record [s] (null: none yet)
+    links: tuple[LinkFigures, LinkFigures]
+
+
 class EventRecord(_Record, frozen=True, kw_only=True):
     """/event: a phase change, an operator command, a check result, a fault, a safe state."""
 
@@ -250,10 +289,23 @@ class SummaryRecord(_Record, frozen=True, kw_only=True):
 
 
 Record: TypeAlias = (
-    ControlRecord | EventRecord | FlightRecord | GateRecord | SummaryRecord | MonitorRecord
+    ControlRecord
+    | EventRecord
+    | FlightRecord
+    | GateRecord
+    | SummaryRecord
+    | MonitorRecord
+    | LinkRecord
 )
 R = TypeVar(
-    "R", ControlRecord, EventRecord, FlightRecord, GateRecord, SummaryRecord, MonitorRecord
+    "R",
+    ControlRecord,
+    EventRecord,
+    FlightRecord,
+    GateRecord,
+    SummaryRecord,
+    MonitorRecord,
+    LinkRecord,
 )
 
 
@@ -452,8 +504,9 @@ FLIGHT = Channel("/flight", FlightRecord)
 GATE = Channel("/mocap/gate", GateRecord)
 SUMMARY = Channel("/summary", SummaryRecord)
 MONITOR = Channel("/monitor", MonitorRecord)
+LINK = Channel("/link", LinkRecord)
 CHANNELS: dict[str, Channel[Any]] = {
-    c.topic: c for c in (FLIGHT, CONTROL, EVENT, GATE, SUMMARY, MONITOR)
+    c.topic: c for c in (FLIGHT, CONTROL, EVENT, GATE, SUMMARY, MONITOR, LINK)
 }
 
 

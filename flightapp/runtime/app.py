@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 from flightapp import frames
 from flightapp.clock import Clock
 from flightapp.config.limits import limits_from_mission
+from flightapp.config.linkbudget import link_budgets
 from flightapp.config.loader import Mission
 from flightapp.flight.cycle import FlightController, VehicleLimits
 from flightapp.flight.estimator import (
@@ -59,6 +60,7 @@ from flightapp.runtime import projections
 from flightapp.runtime.checks import Preflight
 from flightapp.runtime.control import ControlLoop, CycleResult, Verdicts
 from flightapp.runtime.events import EventKind, FlightEnd, FlightEvent, FlightStats, FlightSummary
+from flightapp.runtime.linkstats import LinkMeter
 from flightapp.runtime.monitor import EndMonitor, fastest
 from flightapp.runtime.operator import CommandInbox, OperatorCommand
 from flightapp.runtime.probe import NULL_PROBE, Probe
@@ -158,7 +160,10 @@ class FlightRuntime:
         lim = limits_from_mission(mission).supervisor
         self.tension_limits = (lim.tension_min_n, lim.tension_max_n)
         self.supervisor = Supervisor(lim)
-        if flight_log is not None:  # the Foxglove 3D channels, into the same file (docs/foxglove.md)
+        self.link_meter = LinkMeter(link_budgets(mission.config))  # /link at 1 Hz (linkstats.py)
+        if (
+            flight_log is not None
+        ):  # the Foxglove 3D channels, into the same file (docs/foxglove.md)
             from flightapp.viz.foxglove_log import attach_to_log, scene_geometry
 
             attach_to_log(
@@ -426,12 +431,11 @@ class FlightRuntime:
         worker-thread call: one hand-over per batch, not one per record (each wakes the loop and
         lets the thread take the interpreter while a frame may be coming in). The /control
         records arrive encoded; the thread only appends them to the MCAP file."""
-        if self.log is None:
-            await asyncio.Event().wait()
         q = self._log_q
         while True:
             await self.clock.sleep(0.1)  # a cancellation here takes nothing out of the queue
-            if q.empty():
+            self._sample_links(final=False)  # also without a log: the dashboard shows them
+            if self.log is None or q.empty():
                 continue
             batch: list[tuple[str, float, Any]] = []
             while not q.empty() and len(batch) < 5000:
@@ -441,6 +445,12 @@ class FlightRuntime:
                 asyncio.to_thread(self._write_batch, batch)
             )
             await asyncio.shield(self._write_in_flight)
+
+    def _sample_links(self, final: bool) -> None:
+        t = self.t_rel()
+        if final or self.link_meter.due(t):
+            v0, v1 = self.vehicles
+            self.record("/link", self.link_meter.sample(t, (v0.link.traffic(), v1.link.traffic())))
 
     def _write_batch(self, batch: list[tuple[str, float, Any]]) -> None:
         assert self.log is not None
@@ -459,6 +469,7 @@ class FlightRuntime:
             batch.append(self._log_q.get_nowait())
         names = (self.receiver.bodies.bar, *self.receiver.bodies.vehicles)
         counts = self.estimator.gate_counts((names[0], names[1], names[2]))
+        self._sample_links(final=True)
         self.record("/mocap/gate", GateRecord.of_counts(counts))
         self.record("/summary", summary_record(self._summary()))
         while not self._log_q.empty():

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from flightapp.log.flightlog import mission_name, read_log
-from flightapp.log.records import EventRecord, SummaryRecord
+from flightapp.log.records import EventRecord, LinkRecord, SummaryRecord
 
 
 def _f(x: float | None, spec: str, unit: str = "", scale: float = 1.0) -> str:
@@ -60,6 +60,43 @@ def _how_it_ended(summary: SummaryRecord | None, events: Sequence[EventRecord]) 
     return [" ".join(lines), ""]
 
 
+def _count(n: int | None) -> str:
+    return "—" if n is None else str(n)
+
+
+def _links(records: Sequence[LinkRecord]) -> list[str]:
+    """Per vehicle: the mean throughput over the flight (counts / the last record's time), the
+    busiest second's uplink and its share of the capacity, losses both ways, reconnects; — where
+    the backend cannot know (MAVSDK owns its transport)."""
+    if not records:
+        return []
+    last = records[-1]
+    lines = [
+        "## Links",
+        "",
+        "| vehicle | up, mean [B/s] | up, busiest second [B/s] | down, mean [B/s] | setpoints "
+        "[1/s] | lost (sequence gaps) | dropped at the queue | reconnects |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for k, f in enumerate(last.links):
+        span = last.t if last.t > 0 else None
+        peaks = [r.links[k] for r in records if r.links[k].tx_bytes_per_s is not None]
+        peak = max(peaks, key=lambda g: g.tx_bytes_per_s or 0.0) if peaks else None
+        busiest = "—" if peak is None else _f(peak.tx_bytes_per_s, ".0f")
+        if peak is not None and peak.tx_share is not None:
+            busiest += f" ({100.0 * peak.tx_share:.0f} % of {peak.capacity_bytes_per_s:.0f})"
+        mean_up = None if f.tx_bytes is None or span is None else f.tx_bytes / span
+        mean_dn = None if f.rx_bytes is None or span is None else f.rx_bytes / span
+        sp = None if span is None else f.tx_setpoints / span
+        reconnects = None if f.connects is None else max(0, f.connects - 1)
+        lines.append(
+            f"| {_cell(f.vehicle)} | {_f(mean_up, '.0f')} | {busiest} | {_f(mean_dn, '.0f')} | "
+            f"{_f(sp, '.1f')} | {_count(f.rx_lost)} | {_count(f.tx_dropped_queue)} | "
+            f"{_count(reconnects)} |"
+        )
+    return [*lines, ""]
+
+
 def render_report(
     log_path: Path,
     summary: SummaryRecord | None,
@@ -67,6 +104,7 @@ def render_report(
     figure: str | None,
     figure_error: str | None = None,
     mission: str | None = None,
+    links: Sequence[LinkRecord] = (),
 ) -> str:
     lines = [f"# Flight report: {mission or log_path.stem}", ""]
     lines += _how_it_ended(summary, events)
@@ -110,6 +148,7 @@ def render_report(
                 f"{_f(tmin.get(vid), '.1f')} / {_f(tmax.get(vid), '.1f', 'N')} |"
             )
         lines.append("")
+    lines += _links(links)
     lines += ["## Events", ""]
     if not events:
         lines += ["(none recorded)", ""]
@@ -136,8 +175,12 @@ def write_report(log_path: Path, out: Path) -> Path:
     """Write the report to `out` and the figure to `out` with .png; returns `out`."""
     summary: SummaryRecord | None = None
     events: list[EventRecord] = []
+    links: list[LinkRecord] = []
     n = 0
-    for rec in read_log(log_path, topics={"/summary", "/event"}):
+    for rec in read_log(log_path, topics={"/summary", "/event", "/link"}):
+        if isinstance(rec.data, LinkRecord):
+            links.append(rec.data)
+            continue
         n += 1
         if isinstance(rec.data, SummaryRecord):
             summary = rec.data
@@ -158,6 +201,8 @@ def write_report(log_path: Path, out: Path) -> Path:
         figure = os.path.relpath(fig_path, out.parent)
     except ValueError as e:  # no control cycles: the flight never armed
         figure_error = str(e)
-    text = render_report(log_path, summary, events, figure, figure_error, mission_name(log_path))
+    text = render_report(
+        log_path, summary, events, figure, figure_error, mission_name(log_path), links
+    )
     out.write_text(text + "\n")
     return out

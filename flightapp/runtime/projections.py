@@ -20,6 +20,7 @@ from flightapp.runtime.snapshot import (
     FlightSnapshot,
     VehicleSnapshot,
     cycle_view,
+    link_view,
     outcome_of,
 )
 
@@ -132,6 +133,7 @@ def snapshot(rt: FlightRuntime) -> FlightSnapshot:
     # the cycle's own fields as its /control record shows them (and so a replay of the log), while
     # the loop computes them; once it no longer does, only what the mocap still measures
     view = _last_cycle_view(rt) if live else None
+    links = rt.link_meter.latest
     vs = []
     for i, v in enumerate(rt.vehicles):
         ls = v.link.status()
@@ -163,6 +165,7 @@ def snapshot(rt: FlightRuntime) -> FlightSnapshot:
                 if not live
                 else (rt.controller.xi[i] if cv is None or cv.xi is None else cv.xi),
                 yaw_offset_deg=math.degrees(offsets[i]),
+                link=None if links is None else link_view(links.links[i]),
             )
         )
     ref = profile.reference

@@ -10,7 +10,55 @@ from typing import TYPE_CHECKING, Any
 from flightapp.frames import axis_pitch_deg
 
 if TYPE_CHECKING:
-    from flightapp.log.records import ControlRecord, F
+    from flightapp.log.records import ControlRecord, F, LinkFigures
+
+
+@dataclass(frozen=True, slots=True)
+class LinkView:
+    """What a vehicle panel shows of its link, from the newest /link record (the same for a
+    replay): rates over the record's window [B/s, 1/s], counts since the start, None: not known
+    (MAVSDK owns its transport)."""
+
+    measured: bool  # False: the backend cannot know bytes, losses, queueing
+    tx_bytes_per_s: float | None
+    rx_bytes_per_s: float | None
+    setpoints_per_s: float | None
+    capacity_bytes_per_s: float | None
+    tx_share: float | None  # of the capacity, per direction
+    rx_share: float | None
+    max_share: float  # the budget's allowed share (link.max_link_share)
+    rx_lost: int | None  # gaps in the autopilot's sequence since the start
+    rx_lost_per_s: float | None
+    tx_dropped: int | None  # frames dropped at the outgoing queue's bound since the start
+    tx_dropped_per_s: float | None
+    queue_bytes: int | None
+
+    @property
+    def over_budget(self) -> bool:
+        return any(s is not None and s > self.max_share for s in (self.tx_share, self.rx_share))
+
+    @property
+    def dropping(self) -> bool:
+        """Losing frames in the last window, either way."""
+        return any(r is not None and r > 0.0 for r in (self.rx_lost_per_s, self.tx_dropped_per_s))
+
+
+def link_view(f: LinkFigures) -> LinkView:
+    return LinkView(
+        measured=f.tx_bytes is not None,
+        tx_bytes_per_s=f.tx_bytes_per_s,
+        rx_bytes_per_s=f.rx_bytes_per_s,
+        setpoints_per_s=f.setpoints_per_s,
+        capacity_bytes_per_s=f.capacity_bytes_per_s,
+        tx_share=f.tx_share,
+        rx_share=f.rx_share,
+        max_share=f.max_share,
+        rx_lost=f.rx_lost,
+        rx_lost_per_s=f.rx_lost_per_s,
+        tx_dropped=f.tx_dropped_queue,
+        tx_dropped_per_s=f.tx_dropped_per_s,
+        queue_bytes=f.queue_bytes,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,6 +83,7 @@ class VehicleSnapshot:
     tilt_limited: bool
     xi: float | None
     yaw_offset_deg: float
+    link: LinkView | None = None  # the newest /link figures (None: no sample yet)
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +152,12 @@ def snapshot_from_json(d: dict[str, Any]) -> FlightSnapshot:
     def tup(x: Any) -> Any:
         return tuple(x) if isinstance(x, list) else x
 
-    vs = tuple(VehicleSnapshot(**{k: tup(v) for k, v in vd.items()}) for vd in d["vehicles"])
+    def vehicle(vd: dict[str, Any]) -> VehicleSnapshot:
+        link = vd.get("link")
+        rest = {k: tup(v) for k, v in vd.items() if k != "link"}
+        return VehicleSnapshot(**rest, link=None if link is None else LinkView(**link))
+
+    vs = tuple(vehicle(vd) for vd in d["vehicles"])
     fields = {k: tup(v) for k, v in d.items() if k not in ("vehicles", "events")}
     events = tuple((float(e[0]), str(e[1]), str(e[2])) for e in d["events"])
     return FlightSnapshot(**fields, vehicles=(vs[0], vs[1]), events=events)

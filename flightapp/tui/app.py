@@ -342,7 +342,7 @@ class DashboardApp(App[int]):
         return R.sketch(s, width=SKETCH_W, height=SKETCH_H, view=self._view)
 
     def _vehicle(self, v: VehicleSnapshot, no_control: str) -> Text:
-        """Five lines that fit a 46-column panel (a 100-column terminal): nothing cut."""
+        """Six lines that fit a 46-column panel (a 100-column terminal): nothing cut."""
         t = Text(no_wrap=True, overflow="ellipsis")
         t.append("link ", style="bold")
         t.append(f"{v.backend or R.NONE} {v.flavour}".strip())
@@ -351,6 +351,8 @@ class DashboardApp(App[int]):
             t.append(R.age(v.heartbeat_age_s))
         else:
             t.append(f"  NO LINK {R.age(v.heartbeat_age_s)}", style="bold red")
+        t.append("\n")
+        t.append_text(R.link_line(v.link, v.backend))
         t.append("\nmode ", style="bold")
         t.append(f"{v.mode or R.NONE}{' (attitude)' if v.in_attitude_mode else ''}  ")
         t.append("ARMED" if v.armed else "disarmed", style="bold red" if v.armed else "")

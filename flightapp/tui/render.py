@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from rich.table import Table
 from rich.text import Text
 
-from flightapp.runtime.snapshot import FlightSnapshot
+from flightapp.runtime.snapshot import FlightSnapshot, LinkView
 
 NONE = "—"
 
@@ -64,6 +64,36 @@ def age(s: float | None) -> str:
     if s is None or not math.isfinite(s):
         return NONE
     return f"{1e3 * s:.0f} ms" if s < 1.0 else f"{s:.1f} s"
+
+
+def rate(bps: float | None) -> str:
+    """A byte rate: B/s under 1 kB/s, else kB/s (1 kB = 1000 B, as a radio's rate is given)."""
+    if bps is None or not math.isfinite(bps):
+        return NONE
+    return f"{bps:.0f} B/s" if bps < 1000.0 else f"{bps / 1e3:.1f} kB/s"
+
+
+def link_line(lv: LinkView | None, backend: str) -> Text:
+    """One line of a vehicle panel (46 columns at 100x30): up rate and its share of the capacity,
+    down rate, frames lost (the autopilot's sequence gaps + dropped at the queue bound) and what
+    waits. Bold red: over the budget's share, or losing frames in the last second."""
+    t = Text()
+    if lv is None:
+        return t.append(f"{NONE} (no sample yet)", style="dim")
+    if not lv.measured:
+        t.append(f"{NONE} ({backend or 'backend'}: not measured)", style="dim")
+        if lv.setpoints_per_s is not None:
+            t.append(f"  setpoints {lv.setpoints_per_s:.0f}/s")
+        return t
+    over = lv.over_budget
+    t.append(f"↑{rate(lv.tx_bytes_per_s)}", style="bold red" if over else "")
+    if lv.tx_share is not None:
+        t.append(f" {100.0 * lv.tx_share:.0f} %", style="bold red" if over else "")
+    t.append(f"  ↓{rate(lv.rx_bytes_per_s)}")
+    lost = (lv.rx_lost or 0) + (lv.tx_dropped or 0)
+    t.append(f"  lost {lost}", style="bold red" if lv.dropping else "")
+    t.append(f"  queue {NONE if lv.queue_bytes is None else f'{lv.queue_bytes} B'}")
+    return t
 
 
 def clock(t: float | None) -> str:

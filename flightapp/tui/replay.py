@@ -7,7 +7,8 @@ tensions, each vehicle's position and setpoint (thrust, saturation, tilt) and th
 from their texts, the states the runtime announced (armed, holding, land requested, aborted,
 awaiting the take-off confirmation). The safety state is derived from those the way
 FlightRuntime.safety_state() does it. The /flight start record gives the vehicle ids, backends,
-flavours, tension limits and the configured bar mass.
+flavours, tension limits and the configured bar mass. The /link records (1 Hz) give each vehicle's
+link figures, the newest at or before the replayed time.
 
 What the log does not record stays None (or empty): the plan step labels, heartbeat ages, autopilot
 modes, batteries, mocap ages of the vehicles, each vehicle's own position error, the bar-mass
@@ -24,8 +25,20 @@ from pathlib import Path
 from typing import Any
 
 from flightapp.log.flightlog import mission_name, read_log
-from flightapp.log.records import ControlRecord, EventRecord, FlightRecord, SummaryRecord
-from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot, cycle_view, outcome_of
+from flightapp.log.records import (
+    ControlRecord,
+    EventRecord,
+    FlightRecord,
+    LinkRecord,
+    SummaryRecord,
+)
+from flightapp.runtime.snapshot import (
+    FlightSnapshot,
+    VehicleSnapshot,
+    cycle_view,
+    link_view,
+    outcome_of,
+)
 from flightapp.tui.source import SnapshotSink, StatusSink
 
 _LANDING_PHASES = frozenset({"lower", "release", "descend", "landed"})
@@ -58,6 +71,8 @@ class ReplayLog:
         self.summary: SummaryRecord | None = None
         self._summary_t: float | None = None
         self.flight: FlightRecord | None = None  # the /flight start record
+        self._link_times: list[float] = []
+        self._links: list[LinkRecord] = []  # /link, 1 Hz (logs before it have none)
         for rec in read_log(self.path):
             d = rec.data
             if isinstance(d, ControlRecord):
@@ -70,6 +85,9 @@ class ReplayLog:
                 self._summary_t = rec.t
             elif isinstance(d, FlightRecord):  # the start-of-flight record (older logs have none)
                 self.flight = d
+            elif isinstance(d, LinkRecord):
+                self._link_times.append(rec.t)
+                self._links.append(d)
         if self.summary is not None and self.summary.events:
             # the summary lists every event of the flight; the log's last /event records can be
             # missing (written after the logger stopped), so it is the authority when present
@@ -147,6 +165,8 @@ class ReplayLog:
             armed_ever = any(text == "both vehicles armed" for _te, _k, text in evs)
             end, reason_end = outcome_of(sm.completed, sm.aborted, armed_ever, sm.abort_reason)
         fl = self.flight
+        k = bisect.bisect_right(self._link_times, t) - 1
+        links = self._links[k] if k >= 0 else None
         vehicles = []
         for j in (0, 1):
             vc = None if cv is None else cv.vehicles[j]
@@ -172,6 +192,7 @@ class ReplayLog:
                     tilt_limited=vc is not None and vc.tilt_limited,
                     xi=None if vc is None else vc.xi,
                     yaw_offset_deg=0.0,
+                    link=None if links is None else link_view(links.links[j]),
                 )
             )
         return FlightSnapshot(

@@ -213,7 +213,13 @@ def _link_lost() -> list[FlightSnapshot]:
     out = []
     for s in snaps[-2:]:
         a, b = s.vehicles
-        b = dataclasses.replace(b, connected=False, heartbeat_age_s=2.4, armed=True, mode="LAND")
+        # the link's last second: the autopilot's frames missing, what was sent still queued
+        assert b.link is not None
+        lv = dataclasses.replace(b.link, rx_bytes_per_s=0.0, rx_lost=37, rx_lost_per_s=12.0,
+                                 queue_bytes=230)  # fmt: skip
+        b = dataclasses.replace(
+            b, connected=False, heartbeat_age_s=2.4, armed=True, mode="LAND", link=lv
+        )
         if s.outcome:
             s = dataclasses.replace(
                 s,

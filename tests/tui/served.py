@@ -14,7 +14,14 @@ from typing import Any
 from flightapp.clock import WallClock
 from flightapp.runtime.ipc import ControlServer
 from flightapp.runtime.operator import CommandInbox, OperatorCommand
-from flightapp.runtime.snapshot import FlightSnapshot, VehicleSnapshot
+from flightapp.runtime.snapshot import FlightSnapshot, LinkView, VehicleSnapshot
+
+# the link figures of a lockstep hover (tests/sitl/test_link_log.py): astec on UDP (no capacity
+# given), tarot on a 57600-baud line at mocap.rate_hz 25 (docs/links.md: 78 % of 5760 B/s)
+LINKS = {
+    "astec": LinkView(True, 8400.0, 5600.0, 100.0, None, None, None, 0.8, 0, 0.0, 0, 0.0, 0),
+    "tarot": LinkView(True, 4521.0, 3400.0, 25.0, 5760.0, 0.785, 0.59, 0.8, 0, 0.0, 2, 0.0, 0),
+}
 
 
 def vehicle(vid: str, x: float, armed: bool = True) -> VehicleSnapshot:
@@ -39,6 +46,7 @@ def vehicle(vid: str, x: float, armed: bool = True) -> VehicleSnapshot:
         tilt_limited=False,
         xi=0.0123,
         yaw_offset_deg=0.0,
+        link=LINKS.get(vid),
     )
 
 

@@ -7,6 +7,7 @@ import math
 
 import pytest
 
+from flightapp.runtime.snapshot import LinkView
 from flightapp.tui import render as R
 from tests.tui.served import synthetic_snapshot
 
@@ -132,3 +133,22 @@ def test_the_top_view_holds_still_while_the_bodies_only_jitter() -> None:
     moved = R.fit_view([(x + 3.0, y) for x, y in base], 36, 5, prev=v)
     assert moved != v
     assert moved.cx == pytest.approx(3.0, abs=0.25)
+
+
+def test_the_link_line_fits_a_panel_and_colours_what_is_wrong() -> None:
+    ok = LinkView(True, 4521.0, 3400.0, 25.0, 5760.0, 0.785, 0.59, 0.8, 0, 0.0, 0, 0.0, 0)
+    line = R.link_line(ok, "pymavlink")
+    assert line.plain == "↑4.5 kB/s 78 %  ↓3.4 kB/s  lost 0  queue 0 B"
+    assert len(line.plain) <= 46  # a vehicle panel's width at 100x30
+
+    def red(lv: LinkView) -> list[str]:
+        t = R.link_line(lv, "pymavlink")
+        return [t.plain[s.start : s.end] for s in t.spans if "red" in str(s.style)]
+
+    assert red(ok) == []
+    assert red(dataclasses.replace(ok, tx_share=0.93)) == ["↑4.5 kB/s", " 93 %"]  # over 80 %
+    assert red(dataclasses.replace(ok, rx_lost=3, rx_lost_per_s=3.0)) == ["  lost 3"]
+    assert red(dataclasses.replace(ok, rx_lost=3)) == []  # lost earlier, not in the last second
+    mavsdk = LinkView(False, None, None, 100.0, None, None, None, 0.8, None, None, None, None, None)
+    assert R.link_line(mavsdk, "mavsdk").plain == "— (mavsdk: not measured)  setpoints 100/s"
+    assert R.link_line(None, "pymavlink").plain == "— (no sample yet)"

@@ -176,6 +176,15 @@ def test_replay_of_a_recorded_sitl_flight(sitl_log: Path) -> None:
     assert 0 < lo < s.tensions_n[0] < hi
     assert [v.backend for v in s.vehicles] == ["pymavlink", "pymavlink"]
     assert [v.flavour for v in s.vehicles] == ["px4", "ardupilot"]
+    # from the newest /link record (1 Hz): the plan streams a setpoint per control cycle
+    for v in s.vehicles:
+        assert v.link is not None
+        assert v.link.measured  # pymavlink counts its bytes
+        assert v.link.setpoints_per_s == pytest.approx(100.0, rel=0.05)
+        assert v.link.tx_bytes_per_s is not None
+        assert v.link.tx_bytes_per_s > 51 * 95
+        assert v.link.rx_lost == 0
+    assert log.snapshot_at(0.5).vehicles[0].link is None  # before the first record
     # the events as the flight wrote them, newest first
     n_events = sum(1 for r in read_log(sitl_log, {"/event"}) if r.t <= t)
     assert len(s.events) == min(50, n_events)

@@ -26,6 +26,9 @@ def test_report_of_a_sitl_flight(
     assert "| outcome | **COMPLETED** |" in md
     assert re.search(r"\| bar position error, RMS over the plan \| \d+\.\d\d cm \|", md)
     assert re.search(r"\| tension astec, min / max over the plan \| \d+\.\d / \d+\.\d N \|", md)
+    # the links table: one row per vehicle, from the last /link record
+    assert "## Links" in md
+    assert re.search(r"\| astec \| \d+ \| \d+ \| \d+ \| \d+\.\d \| 0 \| 0 \| 0 \|", md)
     # every event, in order, up to the last one (from the summary: complete)
     rows = [ln for ln in md.splitlines() if re.match(r"\| +\d+\.\d\d \|", ln)]
     assert "| phase | connect |" in rows[0]

@@ -84,6 +84,18 @@ def _monitor() -> MonitorRecord:
     return monitor_record(args[0], "aborting in flight", args[2], args[3], (landing, down))
 
 
+def _link() -> Any:
+    """A /link record: one measured link with a capacity, one MAVSDK link (its nulls)."""
+    from flightapp.links.base import LinkTraffic
+    from flightapp.runtime.linkstats import LinkMeter
+
+    serial = LinkTraffic("astec", "serial:///dev/ttyUSB0:57600", 400, 0, 2, 100, 5100, 3400, 1,
+                         160, 1, 0)  # fmt: skip
+    mavsdk = LinkTraffic("tarot", "udp://:14541", 380, 0, None, 100, None, None, None, None,
+                         None, None)  # fmt: skip
+    return LinkMeter([]).sample(1.0, (serial, mavsdk))
+
+
 def _write_flight(path: Path) -> list[Any]:
     w = FlightLogWriter(path, metadata={"mission": "test"})
     w.write("/flight", 0.0, FLIGHT)
@@ -92,6 +104,7 @@ def _write_flight(path: Path) -> list[Any]:
         w.write("/control", k * 0.01, data)
     w.write("/event", 0.5, EVENT)
     w.write("/monitor", 0.9, FlightLogWriter.encode(_monitor()))
+    w.write("/link", 1.0, _link())
     w.write("/mocap/gate", 1.0, GATE)
     w.write("/summary", 1.0, SUMMARY)
     w.close()
@@ -123,6 +136,7 @@ def test_every_channel_round_trips_to_its_typed_record(tmp_path: Path) -> None:
     assert mon.autopilots[1].mode == "AUTO_LAND"
     assert mon.mocap[0] == pytest.approx(cycles(1)[0][2].bar.position.tolist())
     assert GATE.bodies[1] == GateCounts(body="astec", frozen=3, reacquired=1)
+    assert by_topic["/link"] == _link()
     s = by_topic["/summary"]
     assert isinstance(s, SummaryRecord)
     assert s.bar_pos_err_rms_m is None  # NaN when written

@@ -190,7 +190,7 @@ def test_existing_consumers_read_the_new_log(hover_flight: FlightSummary, tmp_pa
     assert hover_flight.log is not None
     log = Path(hover_flight.log)
     topics = {r.topic for r in read_log(log)}
-    assert topics == {"/flight", "/control", "/monitor", "/event", "/mocap/gate", "/summary"}  # theirs only
+    assert topics == {"/flight", "/control", "/monitor", "/event", "/mocap/gate", "/summary", "/link"}  # theirs only
     write_report(log, tmp_path / "r.md")
     assert "hover" in (tmp_path / "r.md").read_text()
     plot_flight(log, tmp_path / "p.png")

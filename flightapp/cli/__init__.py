@@ -17,6 +17,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
+from flightapp.cli.campaign import add_campaign
 from flightapp.cli.common import EXIT_FAILED, EXIT_INVALID, EXIT_OK
 from flightapp.cli.flight import add_abort, add_fly, add_monitor, add_sim
 from flightapp.cli.gains import add_check, add_design
@@ -37,6 +38,7 @@ _COMMANDS: tuple[Callable[[argparse._SubParsersAction[argparse.ArgumentParser]],
     add_mocap,
     add_calibrate,
     add_design,
+    add_campaign,
 )
 
 

@@ -111,6 +111,24 @@ def fly_command(r: Row) -> str:
     return " ".join(shlex.quote(w) for w in words)
 
 
+def transition_metrics(rows: list[Row]) -> list[tuple[str, str]]:
+    """Each transition's settling time and error at its window's end, labelled by what it was
+    (the same transitions in every row of a campaign: the plan and the pushes are fixed)."""
+    out = []
+    k = 0
+    while any(f"tr{k}_label" in r for r in rows):
+        label = next(str(r[f"tr{k}_label"]) for r in rows if r.get(f"tr{k}_label"))
+        window = [r for r in rows if r.get(f"tr{k}_err_m") is not None]
+        never = sum(1 for r in window if r.get(f"tr{k}_settle_s") is None)
+        out.append(
+            (f"tr{k}_settle_s", f"settling after {label} [s] (never: {never} of {len(window)})")
+        )
+        out.append((f"tr{k}_err_m", f"error at the end of {label}'s window [m]"))
+        out.append((f"tr{k}_overshoot_m", f"overshoot after {label} [m]"))
+        k += 1
+    return out
+
+
 def summarize(rows: list[Row]) -> Summary:
     if not rows:
         raise ValueError("the results file has no rows")
@@ -129,7 +147,7 @@ def summarize(rows: list[Row]) -> Summary:
             FailureMode(mode, count, int(example.get(SAMPLE_ID) or 0), fly_command(example))
         )
     metrics = []
-    for col, label in METRICS:
+    for col, label in (*METRICS, *transition_metrics(rows)):
         vals = tuple(x for x in (_num(r.get(col)) for r in rows) if x is not None)
         metrics.append((col, label, vals))
     return Summary(

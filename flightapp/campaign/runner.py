@@ -17,6 +17,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -43,12 +44,27 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _ready() -> bool:
+    return True
+
+
 class LocalPool:
     """A process pool; spawned workers (fork would copy the parent's threads and event loop)."""
 
     def __init__(self, workers: int) -> None:
         ctx = multiprocessing.get_context("spawn")
         self._ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_ignore_sigint)
+        # start the workers now, with SIGINT ignored: a child started with SIGINT ignored keeps it
+        # ignored from its first instruction (Python installs KeyboardInterrupt only over the
+        # default), so a Ctrl-C while a worker is still importing cannot break the pool
+        in_main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main else None
+        try:
+            for f in [self._ex.submit(_ready) for _ in range(workers)]:
+                f.result()
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
 
     def submit(self, job: Job) -> object:
         return self._ex.submit(fly_job, job)

@@ -93,3 +93,19 @@ def test_cli_report_writes_markdown_and_pngs(
     assert main(["campaign", "report", str(tmp_path / "none.csv"), "-o", str(out)]) == 2
     assert main(["campaign", "report", str(results)]) == 2
     assert "give the results file and -o DIR" in capsys.readouterr().err
+
+
+def test_transitions_settling_counts_the_never_settled() -> None:
+    rows = synthetic(6)
+    for k, r in enumerate(rows):
+        r |= {
+            "tr0_label": "move 1 m at 80 s",
+            "tr0_err_m": 0.001 * (k + 1),
+            "tr0_settle_s": None if k < 2 else float(k),
+            "tr0_overshoot_m": 0.0,
+        }
+    rows[5]["tr0_err_m"] = None  # that flight ended before the transition's window
+    rows[5]["tr0_settle_s"] = None
+    metrics = {label: vals for _, label, vals in summarize(rows).metrics}
+    assert metrics["settling after move 1 m at 80 s [s] (never: 2 of 5)"] == (2.0, 3.0, 4.0)
+    assert len(metrics["error at the end of move 1 m at 80 s's window [m]"]) == 5

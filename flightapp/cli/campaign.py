@@ -77,7 +77,12 @@ def _run_campaign(args: argparse.Namespace) -> int:
             print(f"flightapp: campaign: --{name} must be at least 1, got {v}", file=sys.stderr)
             return EXIT_INVALID
 
-    from flightapp.campaign.results import default_results_path, parquet_available
+    from flightapp.campaign.results import (
+        default_results_path,
+        done_ids,
+        parquet_available,
+        read_rows,
+    )
     from flightapp.campaign.runner import LocalPool, Pool, RayPool, default_workers, run_campaign
     from flightapp.campaign.spec import load_campaign
     from flightapp.config import ConfigError
@@ -93,6 +98,11 @@ def _run_campaign(args: argparse.Namespace) -> int:
             f"flightapp: {out}: Parquet needs pyarrow (pip install pyarrow), or use a .csv",
             file=sys.stderr,
         )
+        return EXIT_INVALID
+    try:  # a results file of another campaign is refused before any worker starts
+        done_ids(out, read_rows(out), campaign.digest)
+    except ConfigError as e:
+        print_config_error(e)
         return EXIT_INVALID
     workers = args.workers or default_workers()
     pool: Pool

@@ -24,12 +24,14 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 SMALL = HERE / "hover_small.yaml"
 HOST = ("wall_s",)  # depends on the host, not on the sample
-# Measured: two flights of one sample agree to the last digit in the bar's errors, the settling,
-# the impact speed, the outcome; the tension extremes differ in the last bits (numpy's reductions
-# depend on memory alignment) and the flight clock at the end by up to a few control cycles (the
-# ending goes through real sockets: a datagram still in the kernel when the lockstep loop jumps).
-ULPS = ("tension_min_N", "tension_max_N")
-END_S = 0.1  # flight_s
+# Measured (docs/campaigns.md): two flights of one sample have the same parameters, outcome, mode,
+# abort reason and truth; their measured numbers agree to ~1e-8 relative, not always to the last
+# digit (seen: bar RMS equal to the last digit in one rerun, 4e-9 apart in another; tensions a few
+# ulps to 6e-11 apart): numpy's reductions depend on memory alignment, and a lockstep flight
+# through real sockets can see a datagram a cycle later, which the closed loop damps. The flight's
+# end on the flight clock moved by up to 30 ms (a few control cycles).
+REL = 1e-6
+END_S = 0.1  # flight_s [s]
 
 
 def same_outcome(a: Row, b: Row) -> None:
@@ -39,11 +41,10 @@ def same_outcome(a: Row, b: Row) -> None:
         x, y = a[k], b[k]
         if k in HOST or x == y:
             continue
-        floats = isinstance(x, float) and isinstance(y, float)
-        if floats and k in ULPS and math.isclose(float(x), float(y), rel_tol=1e-12):  # type: ignore[arg-type]
-            continue
-        if floats and k == "flight_s" and abs(float(x) - float(y)) <= END_S:  # type: ignore[arg-type]
-            continue
+        if isinstance(x, float) and isinstance(y, float):
+            tol = END_S if k == "flight_s" else REL * max(abs(x), abs(y))
+            if abs(x - y) <= tol:
+                continue
         diff[k] = (x, y)
     assert not diff
 
@@ -66,7 +67,7 @@ def test_resume_flies_only_what_is_missing_and_repeats_the_outcomes(tmp_path: Pa
             assert v >= 0.0, (col, v)
         assert r["p:m_hat"] != rows[0]["p:m_hat"] or r is rows[0]
     # a file holding sample 0 only: the rerun flies sample 1 alone (one worker), into a CSV, and
-    # gets the same row as the first run's, to the last digit
+    # gets the first run's row (to REL)
     second = tmp_path / "b.csv"
     write_rows(second, [rows[0]])
     assert run_campaign(c, second, LocalPool(1), 1, samples=2) == RunResult(1, 1, 2, False)

@@ -102,3 +102,21 @@ def test_cli_exits_2_with_the_reason_and_no_traceback(
     assert not (tmp_path / "r.csv").exists()
     assert main(["campaign", str(write(tmp_path, GOOD)), "-o", str(tmp_path / "r.txt")]) == 2
     assert "must end in .parquet or .csv" in capsys.readouterr().err
+
+
+def test_cli_refuses_bad_numbers_and_another_campaigns_results(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from flightapp.campaign.results import write_rows
+
+    p = str(write(tmp_path, GOOD))
+    assert main(["campaign", p, "--workers", "0"]) == 2
+    assert "--workers must be at least 1" in capsys.readouterr().err
+    assert main(["campaign", p, "--samples", "-1"]) == 2
+    assert main(["campaign", p, "extra"]) == 2
+    other = tmp_path / "other.csv"
+    write_rows(other, [{"sample_id": 0, "campaign_digest": "0123456789abcdef"}])
+    assert main(["campaign", p, "-o", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert f"{other}: campaign_digest: made by another campaign" in err
+    assert len(other.read_text().splitlines()) == 2  # untouched

@@ -94,6 +94,10 @@ class RayPool:
             kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if address is None:
                 kwargs["num_cpus"] = workers
+                # Ray's raylet nices its workers by 15 (RAY_worker_niceness): on a shared host the
+                # flights then get a few % of a core (measured 3 % at load 10). A cluster keeps its
+                # own setting; the local instance runs them at the parent's priority.
+                os.environ.setdefault("RAY_worker_niceness", "0")
             else:
                 kwargs["address"] = address
             # the workers import flightapp from where the parent does

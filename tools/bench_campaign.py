@@ -8,8 +8,9 @@ the section VII flight) it runs a campaign of N flights on one worker, then 2N f
 it prints flights per hour, the 2-vs-1 ratio (2.0 = perfect scaling), the mean wall time per
 flight measured inside the worker, and the load average before and after (the machine is shared:
 a ratio below 2 on a loaded host says as much about the host as about the campaign). With --ray
-it also runs the 2-worker hover campaign on a local Ray instance: Ray's start-up, and its overhead
-per flight = (Ray's wall - the pool's wall) x workers / flights, pool start-up excluded from both.
+it also runs the 2-worker hover campaign on a local Ray instance. The overhead per flight of a
+path = campaign wall x workers / flights - the mean wall of a flight inside its worker (dispatch,
+the worker's first imports, the result's way back), start-up (pool or ray.init) excluded.
 """
 
 from __future__ import annotations
@@ -64,23 +65,21 @@ def load() -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--missions", nargs="+", choices=sorted(MISSIONS), default=["hover", "paper"])
+    ap.add_argument("--missions", nargs="*", choices=sorted(MISSIONS), default=["hover", "paper"])
     ap.add_argument("--flights", type=int, default=2, help="flights per worker")
     ap.add_argument("--ray", action="store_true", help="also time the Ray path (hover, 2 workers)")
     a = ap.parse_args()
     print(f"cores {len(os.sched_getaffinity(0))}, load average {load()}")
-    pool_hover_2: tuple[float, float, float] | None = None
     for m in a.missions:
         per_hour = {}
         for w in (1, 2):
             n = a.flights * w
             up, wall, each = timed(campaign(m, n), w)
             per_hour[w] = 3600.0 * n / wall
-            if m == "hover" and w == 2:
-                pool_hover_2 = (up, wall, each)
             print(
                 f"{m:6s} {w} worker(s): {n} flights in {wall:7.1f} s = {per_hour[w]:6.1f} flights/h"
-                f" (in-worker {each:6.1f} s/flight; pool start-up {up:4.1f} s); load {load()}"
+                f" (in-worker {each:6.1f} s/flight; pool start-up {up:4.1f} s; overhead "
+                f"{wall * w / n - each:+.2f} s/flight); load {load()}"
             )
         print(f"{m:6s} 2 vs 1 workers: x{per_hour[2] / per_hour[1]:.2f}")
     if a.ray:
@@ -88,11 +87,9 @@ def main() -> None:
         up, wall, each = timed(campaign("hover", n), 2, ray=True)
         print(
             f"hover  Ray, 2 workers: {n} flights in {wall:7.1f} s = {3600 * n / wall:6.1f} flights/h"
-            f" (in-worker {each:6.1f} s/flight; ray.init {up:4.1f} s); load {load()}"
+            f" (in-worker {each:6.1f} s/flight; ray.init {up:4.1f} s; overhead "
+            f"{wall * 2 / n - each:+.2f} s/flight); load {load()}"
         )
-        if pool_hover_2 is not None:
-            over = (wall - pool_hover_2[1]) * 2 / n
-            print(f"hover  Ray overhead per flight vs the pool: {over:+.2f} s")
 
 
 if __name__ == "__main__":

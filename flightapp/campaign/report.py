@@ -18,8 +18,10 @@ import numpy as np
 
 from flightapp.campaign.flights import PARAM
 from flightapp.campaign.results import SAMPLE_ID, Cell, Row
+from flightapp.campaign.sampling import SIM_SEED
 
 BINS = 4  # quantile bins per numeric parameter
+SEED_COLUMN = PARAM + SIM_SEED
 METRICS = (
     ("bar_rms_m", "bar position error, RMS [m]"),
     ("settling_s", "settling time, slowest transition [s]"),
@@ -132,7 +134,8 @@ def transition_metrics(rows: list[Row]) -> list[tuple[str, str]]:
 def summarize(rows: list[Row]) -> Summary:
     if not rows:
         raise ValueError("the results file has no rows")
-    columns = sorted({c for r in rows for c in r if c.startswith(PARAM)})
+    # the world's seed is drawn per sample for its noise: a success rate against it says nothing
+    columns = sorted({c for r in rows for c in r if c.startswith(PARAM) and c != SEED_COLUMN})
     by_param = [(c.removeprefix(PARAM), rates_by(rows, c)) for c in columns]
     if any(r.get("faults") for r in rows):
         by_param.append(("faults", rates_by(rows, "faults")))

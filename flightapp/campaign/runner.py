@@ -42,6 +42,7 @@ class Pool(Protocol):
 
 def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's clean-stop handler
 
 
 def _ready() -> bool:

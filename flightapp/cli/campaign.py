@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -113,12 +114,17 @@ def _run_campaign(args: argparse.Namespace) -> int:
         return EXIT_INVALID
     where = "Ray" if args.ray is not None else f"{workers} local workers"
     print(f"campaign {campaign.spec.name}: {out} ({where})", file=sys.stderr)
+    # SIGTERM (a batch scheduler, `kill`) stops as Ctrl-C does; a job started with `&` from a
+    # script has SIGINT ignored (POSIX), so SIGTERM is its only clean stop
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         with _progress_bar(not args.no_progress) as progress:
             result = run_campaign(campaign, out, pool, workers, args.samples, progress)
     except ConfigError as e:  # a results file of another campaign
         print_config_error(e)
         return EXIT_INVALID
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(
         f"campaign {campaign.spec.name}: {result.flown} flown, {result.skipped} already done, "
         f"{result.total} in all -> {out}"
@@ -126,6 +132,10 @@ def _run_campaign(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 class _progress_bar:

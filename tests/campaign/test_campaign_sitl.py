@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from flightapp.campaign.flights import PARAM
 from flightapp.campaign.results import Row, read_rows, write_rows
 from flightapp.campaign.runner import LocalPool, RunResult, run_campaign
 from flightapp.campaign.spec import load_campaign
@@ -24,13 +25,12 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 SMALL = HERE / "hover_small.yaml"
 HOST = ("wall_s",)  # depends on the host, not on the sample
-# Measured (docs/campaigns.md): two flights of one sample have the same parameters, outcome, mode,
-# abort reason and truth; their measured numbers agree to ~1e-8 relative, not always to the last
-# digit (seen: bar RMS equal to the last digit in one rerun, 4e-9 apart in another; tensions a few
-# ulps to 6e-11 apart): numpy's reductions depend on memory alignment, and a lockstep flight
-# through real sockets can see a datagram a cycle later, which the closed loop damps. The flight's
-# end on the flight clock moved by up to 30 ms (a few control cycles).
-REL = 1e-6
+# Measured (docs/campaigns.md): two flights of one sample have the same drawn values (exactly), the
+# same outcome, mode, abort reason and truth; their measured numbers are close, not bit-equal.
+# Without a fault, 4e-9 relative apart in bar RMS; with a 50-200 ms mocap drop of the bar, 0.5 %:
+# which frames the drop hides depends on when, in lockstep time, each datagram is read, and that
+# moved by a cycle between runs on a loaded host. The flight's end moved by up to 30 ms.
+REL = 0.02
 END_S = 0.1  # flight_s [s]
 
 
@@ -41,9 +41,10 @@ def same_outcome(a: Row, b: Row) -> None:
         x, y = a[k], b[k]
         if k in HOST or x == y:
             continue
-        if isinstance(x, float) and isinstance(y, float):
-            tol = END_S if k == "flight_s" else REL * max(abs(x), abs(y))
-            if abs(x - y) <= tol:
+        measured = isinstance(x, float) and isinstance(y, float) and not k.startswith(PARAM)
+        if measured:
+            tol = END_S if k == "flight_s" else REL * max(abs(x), abs(y))  # type: ignore[arg-type]
+            if abs(x - y) <= tol:  # type: ignore[operator]
                 continue
         diff[k] = (x, y)
     assert not diff

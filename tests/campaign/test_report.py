@@ -30,6 +30,7 @@ def synthetic(n: int = 40) -> list[Row]:
                 "set": "vehicles[0].link.backend=pymavlink",
                 "overrides": f"bar.mass={mass!r}\nsim.mocap_latency_s={lat}",
                 "p:bar.mass": mass,
+                "p:sim.seed": 1000 + k,  # drawn per sample: not a parameter of the report
                 "p:sim.mocap_latency_s": lat,
                 "faults": "",
                 "mode": mode,
@@ -48,6 +49,7 @@ def test_rates_and_failure_modes_from_known_rows() -> None:
     s = summarize(rows)
     ok = sum(1 for r in rows if r["mode"] == "completed")
     assert (s.n, s.ok) == (40, ok)
+    assert "sim.seed" not in dict(s.by_param)
     mass = dict(s.by_param)["bar.mass"]
     assert sum(r.n for r in mass) == 40
     assert mass[-1].rate < mass[0].rate  # the heavy quarter fails

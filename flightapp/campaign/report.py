@@ -91,6 +91,15 @@ def rates_by(rows: list[Row], column: str) -> tuple[Rate, ...]:
     return tuple(Rate(k, len(g), sum(map(success, g))) for k, g in sorted(groups.items()))
 
 
+def _shown(path: str) -> str:
+    """A path under the working directory relative to it (a command line to paste here)."""
+    p = Path(path)
+    try:
+        return str(p.relative_to(Path.cwd())) if p.is_absolute() else path
+    except ValueError:
+        return path
+
+
 def fly_command(r: Row) -> str:
     sets = [
         s
@@ -100,7 +109,7 @@ def fly_command(r: Row) -> str:
     words = [
         "flightapp",
         "fly",
-        str(r.get("mission")),
+        _shown(str(r.get("mission"))),
         "--sim",
         "--speed",
         "inf",

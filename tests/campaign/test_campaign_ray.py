@@ -1,5 +1,6 @@
-"""The same campaign on a local Ray instance gives the local pool's rows (marker `ray`, not in the
-default suite: `pytest -m ray tests/campaign/test_campaign_ray.py`, with flightapp[ray] installed)."""
+"""The same campaign on a local Ray instance gives the local pool's rows (markers `ray` and `soak`:
+not in the default suite, which must not need Ray, nor in `tools/dev test`'s selection; run it with
+`pytest -m ray tests/campaign/test_campaign_ray.py`, flightapp[ray] installed)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ from flightapp.campaign.runner import LocalPool, RayPool, RunResult, run_campaig
 from flightapp.campaign.spec import load_campaign
 from tests.campaign.test_campaign_sitl import SMALL, same_outcome
 
-pytestmark = [pytest.mark.sitl, pytest.mark.ray]
+pytestmark = [pytest.mark.sitl, pytest.mark.ray, pytest.mark.soak]
+
+pytest.importorskip("ray", reason="the Ray path needs flightapp[ray]")
 
 
 @pytest.mark.timeout(900)

@@ -91,6 +91,13 @@ def _group_alive(pgid: int) -> list[str]:
     return out
 
 
+def _cmdline(pid: str) -> str:
+    try:
+        return (Path("/proc") / pid / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return "?"
+
+
 @pytest.mark.timeout(900)
 def test_ctrl_c_waits_for_the_running_flights_keeps_them_and_leaves_nothing(
     tmp_path: Path,
@@ -130,4 +137,10 @@ def test_ctrl_c_waits_for_the_running_flights_keeps_them_and_leaves_nothing(
     assert [r["sample_id"] for r in rows] == [0, 1], err
     assert all(r["mode"] == "completed" for r in rows), rows
     assert waited > 1.0  # it did wait for them
-    assert _group_alive(proc.pid) == []  # no worker, tracker or world left behind
+    # no worker, tracker or world left behind; multiprocessing's resource tracker ends when it sees
+    # its pipe from the parent close, a moment after the parent: allow it a few seconds
+    t_end = time.monotonic() + 10.0
+    while _group_alive(proc.pid) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    left = {pid: _cmdline(pid) for pid in _group_alive(proc.pid)}
+    assert not left

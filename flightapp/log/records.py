@@ -164,6 +164,8 @@ class LinkFigures(_Record, frozen=True, kw_only=True):
 
     vehicle: str
     url: str
+    mode: str | None = None  # the autopilot's mode as it last reported it (null: never heard)
+    armed: bool | None = None
     rx_packets: int
     rx_bad: int
     rx_lost: int | None  # gaps in the autopilot's sequence numbers: frames it sent, never here

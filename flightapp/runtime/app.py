@@ -455,7 +455,15 @@ class FlightRuntime:
         t = self.t_rel()
         if final or self.link_meter.due(t):
             v0, v1 = self.vehicles
-            self.record("/link", self.link_meter.sample(t, (v0.link.traffic(), v1.link.traffic())))
+            s0, s1 = v0.link.status(), v1.link.status()
+            self.record(
+                "/link",
+                self.link_meter.sample(
+                    t,
+                    (v0.link.traffic(), v1.link.traffic()),
+                    ((s0.mode_name, s0.armed), (s1.mode_name, s1.armed)),
+                ),
+            )
 
     def _write_batch(self, batch: list[tuple[str, float, Any]]) -> None:
         assert self.log is not None

@@ -28,8 +28,15 @@ def _share(rate: float | None, capacity: float | None) -> float | None:
     return None if rate is None or capacity is None or capacity <= 0.0 else rate / capacity
 
 
+ModeState = tuple[str | None, bool | None]  # the autopilot's reported mode name, armed
+
+
 def figures(
-    cur: LinkTraffic, prev: LinkTraffic | None, dt: float, budget: LinkBudget | None
+    cur: LinkTraffic,
+    prev: LinkTraffic | None,
+    dt: float,
+    budget: LinkBudget | None,
+    state: ModeState = (None, None),
 ) -> LinkFigures:
     """One vehicle's figures; the rates over `dt` seconds since `prev` (None: counters from zero,
     the link's state when it was made, before the flight's TaskGroup ran it)."""
@@ -40,6 +47,8 @@ def figures(
     return LinkFigures(
         vehicle=cur.vehicle_id,
         url=cur.url,
+        mode=state[0],
+        armed=state[1],
         rx_packets=cur.rx_packets,
         rx_bad=cur.rx_bad,
         rx_lost=cur.rx_lost,
@@ -75,11 +84,24 @@ class LinkMeter:
     def due(self, t: float) -> bool:
         return t - self._t_prev >= LINK_PERIOD_S - 1e-9
 
-    def sample(self, t: float, traffic: tuple[LinkTraffic, LinkTraffic]) -> LinkRecord:
+    def sample(
+        self,
+        t: float,
+        traffic: tuple[LinkTraffic, LinkTraffic],
+        states: tuple[ModeState, ModeState] = ((None, None), (None, None)),
+    ) -> LinkRecord:
+        """`states`: each autopilot's mode and armed flag as it reported them (the Foxglove
+        layout's mode panel reads them at this record's 1 Hz; every change is also an event)."""
         dt = t - self._t_prev
         prev = self._prev
         figs = tuple(
-            figures(cur, None if prev is None else prev[k], dt, self._budgets.get(cur.vehicle_id))
+            figures(
+                cur,
+                None if prev is None else prev[k],
+                dt,
+                self._budgets.get(cur.vehicle_id),
+                states[k],
+            )
             for k, cur in enumerate(traffic)
         )
         window = round(dt, 4) if dt > 0.0 else None

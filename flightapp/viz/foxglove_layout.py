@@ -3,7 +3,8 @@ classes (foxglove.layouts) so that every panel and field is one the SDK knows (d
 
     python -m flightapp.viz.foxglove_layout > foxglove/flightapp-layout.json
 
-Tabs: "Flight" (the 3D scene in the world frame, the events log, the flight phase), "Fig. 5" (the
+Tabs: "Flight" (the 3D scene in the world frame, the events log, the flight phase and both
+autopilots' modes), "Fig. 5" (the
 paper's Fig. 5 panels from /control: bar position and reference, bar yaw, each vehicle's position,
 each vehicle's u_i, the integral terms xi, the tensions). Message paths name the /control record's
 fields (flightapp.log.records.ControlRecord); a test checks each against a real log.
@@ -81,7 +82,16 @@ def layout() -> fl.Layout:
     phase = fl.StateTransitionsPanel(
         title="flight phase",
         config=fl.StateTransitionsConfig(
-            paths=[fl.StateTransitionsSeries(value="/control.phase", label="phase")]
+            paths=[
+                fl.StateTransitionsSeries(value="/control.phase", label="phase"),
+                # each autopilot's mode as reported, from the 1 Hz /link record
+                *(
+                    fl.StateTransitionsSeries(
+                        value=f"/link.links[{i}].mode", label=f"vehicle {i + 1} mode"
+                    )
+                    for i in range(2)
+                ),
+            ]
         ),
     )
     flight = fl.SplitContainer(

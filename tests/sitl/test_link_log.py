@@ -58,6 +58,13 @@ def test_the_log_has_the_links_at_one_hertz(tmp_path: Path) -> None:
                 assert 51 * f.setpoints_per_s <= f.tx_bytes_per_s * 1.02
                 assert f.tx_bytes_per_s < 12000.0
     # the last record holds the summary's counts
+    # each autopilot's mode as reported (the Foxglove layout's mode panel): the attitude mode of
+    # its flavour while the setpoints streamed, and disarmed at the end
+    flying = [r for r in recs if (r.links[0].setpoints_per_s or 0.0) > 50.0 and r.links[0].armed]
+    assert flying
+    assert {r.links[0].mode for r in flying} & {"OFFBOARD", "GUIDED_NOGPS"}
+    assert recs[-1].links[0].armed is False
+    assert recs[-1].links[1].armed is False
     last = recs[-1]
     for f, lt in zip(last.links, s.links, strict=True):
         assert f.tx_setpoints == lt.tx_setpoints

@@ -45,3 +45,18 @@ def test_every_plotted_path_is_a_number_of_the_control_record() -> None:
         assert topic == "/control"
         assert isinstance(_resolve(doc, "." + rest), float), p
     assert isinstance(_resolve(doc, ".phase"), str)  # the state-transitions panel's path
+
+
+def test_the_mode_panel_reads_each_autopilots_mode_from_the_link_record() -> None:
+    from flightapp.links.base import LinkTraffic
+    from flightapp.runtime.linkstats import LinkMeter
+
+    meter = LinkMeter([])
+    tr = LinkTraffic("a", "udpin://0.0.0.0:1", 10, 0, 0, 100, 5000, 3000, 0, 0, None, None)
+    rec = meter.sample(1.0, (tr, tr), (("OFFBOARD", True), ("GUIDED_NOGPS", True)))
+    doc = json.loads(encode_record(rec))
+    shipped = SHIPPED.read_text()
+    for i, mode in enumerate(("OFFBOARD", "GUIDED_NOGPS")):
+        path = f"/link.links[{i}].mode"
+        assert path in shipped
+        assert _resolve(doc, path.partition("/link")[2]) == mode

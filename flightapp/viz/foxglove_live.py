@@ -18,12 +18,12 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import msgspec
-from foxglove.websocket import ServerListener
+from foxglove.websocket import ServerListener, WebSocketServer
 from mcap.reader import make_reader
 
 import foxglove
@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_PORT = 8765  # Foxglove's default for a WebSocket connection
 SUBSCRIBE_GRACE_S = 0.5
+RESTART_WITHIN_S = 2.0  # the declaration's restart: how long to try to bind the port again
 DEFAULT_BACKLOG = 256  # messages per client; ~1 s of every channel at the default 20 Hz
 
 
@@ -84,28 +85,43 @@ class _Subscriptions(ServerListener):
 
 class LiveServer:
     """A Foxglove WebSocket server with its own SDK context (no global state: two servers, or a
-    test's, do not share channels). A channel is advertised when its first message arrives."""
+    test's, do not share channels).
+
+    The flight's channels are declared once, all together (`advertise`), and the SDK server is
+    then restarted on the same port with every channel already in its context. Why: the SDK
+    (connected_client.rs `advertise_channels`, read in its 0.26 source; 0.30.3 reproduces it)
+    sends a connected client the advertisement of a newly created channel *before* it records the
+    channel for that client, so a client that subscribes as soon as it reads the advertisement
+    (the Foxglove app and the tests' client do) can be refused ("unknown channel") and never get
+    that channel for the whole flight (seen on a loaded machine: the live test lost /control).
+    The channels that exist when a client connects are advertised before the SDK reads the
+    client's first message: no race. A client connected before the declaration (it saw no channel
+    yet) is disconnected once by the restart; the Foxglove app reconnects by itself."""
 
     def __init__(self, address: FoxgloveAddress, backlog: int = DEFAULT_BACKLOG) -> None:
         self._ctx = foxglove.Context()
         self._subs = _Subscriptions()
-        try:
-            self._server = foxglove.start_server(
-                name="flightapp",
-                host=address.host,
-                port=address.port,
-                context=self._ctx,
-                server_listener=self._subs,
-                message_backlog_size=backlog,
-            )
-        except Exception as e:  # the SDK raises its own RuntimeError for a bind failure
-            raise FoxgloveError(
-                f"--foxglove {address.host}:{address.port}: cannot serve ({e})"
-            ) from None
         self.host = address.host
+        self._backlog = backlog
+        self._server = self._start(address.port)
         self._channels: dict[str, foxglove.Channel] = {}
+        self._declared = False
         self.published = 0
         self._closed = False
+        self.failed: str | None = None  # why the server stopped serving (logged once)
+
+    def _start(self, port: int) -> WebSocketServer:
+        try:
+            return foxglove.start_server(
+                name="flightapp",
+                host=self.host,
+                port=port,
+                context=self._ctx,
+                server_listener=self._subs,
+                message_backlog_size=self._backlog,
+            )
+        except Exception as e:  # the SDK raises its own RuntimeError for a bind failure
+            raise FoxgloveError(f"--foxglove {self.host}:{port}: cannot serve ({e})") from None
 
     @property
     def port(self) -> int:
@@ -120,8 +136,34 @@ class LiveServer:
         """Block until a client subscribed to a channel (True) or the timeout passed (False)."""
         return self._subs.any.wait(timeout)
 
-    def advertise(self, spec: ChannelSpec) -> None:
-        self._channel(spec)
+    def advertise(self, specs: Sequence[ChannelSpec]) -> None:
+        """Declare the flight's channels (once, before their first message; see the class doc).
+        A failed restart (the port taken in between) stops the live view, logged; the flight and
+        its log go on (the view is not flight-critical)."""
+        if self._closed or self._declared:
+            for spec in specs:  # a second declaration: created live (the SDK's race applies)
+                self._channel(spec)
+            return
+        self._declared = True
+        port = self.port
+        self._server.stop()  # no client may be connected while the channels are created
+        for spec in specs:
+            self._channel(spec)
+        # the port is free again a moment after the stop, not always at once (measured: 3 of 20
+        # restarts with two clients needed one retry, 10 ms later)
+        deadline = time.monotonic() + RESTART_WITHIN_S
+        while True:
+            try:
+                self._server = self._start(port)
+                return
+            except FoxgloveError as e:
+                if time.monotonic() < deadline:
+                    time.sleep(0.01)
+                    continue
+                self.failed = str(e)
+                self.close()
+                log.error("foxglove live view stopped: %s; the flight log goes on", e)
+                return
 
     def _channel(self, spec: ChannelSpec) -> foxglove.Channel:
         """The channel of `spec`, created (advertised to every client) if it was not yet."""
@@ -172,8 +214,7 @@ def replay_log(
         raise FoxgloveError(f"--speed must be a finite K > 0, got {speed}")
     geometry = _log_geometry(path)
     view = FoxgloveView(geometry, [server], rate_hz)
-    for spec in channel_specs(geometry):
-        server.advertise(spec)
+    server.advertise(channel_specs(geometry))
     t_wall0: float | None = None
     t_log0 = 0.0
     n = 0

@@ -84,8 +84,9 @@ class ChannelSpec:
 class FoxgloveSink(Protocol):
     """Where the view's messages go: the MCAP file, the live server."""
 
-    def advertise(self, spec: ChannelSpec) -> None:
-        """Declare a channel before its first message (a live client can subscribe at once)."""
+    def advertise(self, specs: Sequence[ChannelSpec]) -> None:
+        """Declare every channel, once, before the first message (a live client can subscribe at
+        once; the live server needs them all together: foxglove_live.LiveServer)."""
 
     def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None: ...
 
@@ -124,7 +125,7 @@ class McapSink:
         self._channels: dict[str, int] = {}
         self._seq = 0
 
-    def advertise(self, spec: ChannelSpec) -> None:
+    def advertise(self, specs: Sequence[ChannelSpec]) -> None:
         pass  # a file's channel is registered with its first message: no empty channels
 
     def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None:
@@ -254,8 +255,7 @@ def attach_to_log(
     sinks: list[FoxgloveSink] = [McapSink(flight_log.mcap_writer)]
     if live is not None:
         sinks.append(live)
-        for spec in channel_specs(geometry):
-            live.advertise(spec)  # before take-off: a client subscribes to what it wants at once
+        live.advertise(channel_specs(geometry))  # before take-off: a client subscribes at once
     view = FoxgloveView(geometry, sinks, rate_hz)
     flight_log.add_tap(view)
     return view

@@ -4,6 +4,7 @@ fence, and the view's rate and failure handling."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -175,7 +176,7 @@ class Collect:
     def __init__(self) -> None:
         self.got: list[tuple[str, int]] = []
 
-    def advertise(self, spec: ChannelSpec) -> None:
+    def advertise(self, specs: Sequence[ChannelSpec]) -> None:
         pass
 
     def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None:

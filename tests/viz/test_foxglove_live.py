@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,8 @@ from mcap.reader import make_reader
 
 from flightapp.runtime.app import RuntimeOptions
 from flightapp.viz.foxglove_live import FoxgloveAddress, FoxgloveError, LiveServer, parse_address
-from flightapp.viz.foxglove_log import ChannelSpec
+from flightapp.viz.foxglove_log import ChannelSpec, channel_specs
+from flightapp.viz.foxglove_scene import SceneGeometry
 from tests.viz.conftest import fly, short_hover
 from tests.viz.protobuf import decode
 from tests.viz.wsclient import FoxgloveClient
@@ -29,8 +31,8 @@ class TimedServer:
         self.server = server
         self.durations: list[float] = []
 
-    def advertise(self, spec: ChannelSpec) -> None:
-        self.server.advertise(spec)
+    def advertise(self, specs: Sequence[ChannelSpec]) -> None:
+        self.server.advertise(specs)
 
     def publish(self, spec: ChannelSpec, data: bytes, t_ns: int) -> None:
         t0 = time.perf_counter()
@@ -58,6 +60,9 @@ def test_live_clients_get_the_scene_at_the_rate_and_a_stalled_one_slows_nothing(
         stalled.stop()
         server.close()
     assert good.error is None, good.error
+    assert stalled.error is None, stalled.error
+    # a subscription the server refused ("Unknown channel ID") shows here, not as a missing topic
+    assert good.status_errors == [], good.status_errors
     assert s.completed, s.abort_reason
     assert good.subprotocol == "foxglove.sdk.v1"  # (foxglove.websocket.v1 by its SDK name)
     assert good.server_info is not None
@@ -140,3 +145,47 @@ def test_address_parses_and_a_taken_port_is_refused() -> None:
             LiveServer(FoxgloveAddress("127.0.0.1", first.port))
     finally:
         first.close()
+
+
+@pytest.mark.timeout(60)
+def test_clients_connected_before_the_channels_subscribe_to_every_one() -> None:
+    """The SDK advertises a channel created while a client is connected before it can take that
+    client's subscription (LiveServer's doc): the declaration restarts the server with every
+    channel in place, the clients reconnect and no subscription is refused. Several rounds of the
+    flight's own channel set, each with two clients that subscribe at once, as the Foxglove app."""
+    geometry = SceneGeometry(
+        vehicle_ids=("a", "b"), bar_length_m=1.0, attach_m=(0.5, 0.5), tension_limits_n=(1.0, 9.0)
+    )
+    specs = channel_specs(geometry)
+    topics = {s.topic for s in specs}
+    for _ in range(5):
+        server = LiveServer(FoxgloveAddress("127.0.0.1", 0))
+        clients = [FoxgloveClient(server.port, None) for _ in range(2)]
+        try:
+            for c in clients:
+                c.start()
+            deadline = time.monotonic() + 10.0
+            while any(c.server_info is None for c in clients) and time.monotonic() < deadline:
+                time.sleep(0.01)  # both connected to the server as it was before the flight
+            server.advertise(specs)
+            for c in clients:
+                assert c.subscribed.wait(10.0), "a client never subscribed"
+            time.sleep(0.2)  # the last subscription on its way to the server
+            for spec in specs:
+                server.publish(spec, b"{}", 1)
+            deadline = time.monotonic() + 10.0
+            while (
+                any({r.topic for r in c.received} != topics for c in clients)
+                and time.monotonic() < deadline
+            ):
+                time.sleep(0.01)
+        finally:
+            for c in clients:
+                c.stop()
+            server.close()
+        for c in clients:
+            assert c.error is None, c.error
+            assert c.status_errors == [], c.status_errors
+            assert c.connections == 2  # the one before the declaration, and after the restart
+            assert {a.topic for a in c.channels.values()} == topics
+            assert {r.topic for r in c.received} == topics

@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 
 from flightapp.flight.profile import Phase
 from flightapp.log.flightlog import read_channel, read_log
-from flightapp.log.records import CONTROL, ControlRecord
+from flightapp.log.records import CONTROL, MONITOR, ControlRecord, MonitorRecord
 from flightapp.runtime.events import FlightSummary
 from flightapp.viz.foxglove_scene import SceneGeometry
 from tests.viz.conftest import short_hover
@@ -93,6 +93,10 @@ def test_every_channel_declares_a_schema_every_message_decodes(decoded: list[Any
         assert declared.startswith("jsonschema:flightapp."), t
 
 
+def ents_of(scene: Any) -> dict[str, Any]:
+    return {e["id"]: e for e in scene["entities"]}
+
+
 def test_scene_and_transforms_are_where_the_records_and_the_world_say(
     decoded: list[Any], hover_flight: FlightSummary
 ) -> None:
@@ -100,16 +104,25 @@ def test_scene_and_transforms_are_where_the_records_and_the_world_say(
     params = mission.system_params()
     length = mission.config.bar.length
     assert hover_flight.log is not None
-    records: dict[int, ControlRecord] = {
+    # a scene is drawn from the /control record of its log time, or, after the hand-over to the
+    # autopilots' LAND, from the /monitor record
+    records: dict[int, ControlRecord | MonitorRecord] = {
         round(t * 1e9): r for t, r in read_channel(Path(hover_flight.log), CONTROL)
     }
+    records.update(
+        {round(t * 1e9): r for t, r in read_channel(Path(hover_flight.log), MONITOR)}
+    )
     vids = mission.vehicle_ids
     scenes = [(t, b) for tp, _, _, t, b in decoded if tp == "/scene"]
     tfs = {t: b for tp, _, _, t, b in decoded if tp == "/tf"}
     assert len(scenes) > 100
     taut_lengths: list[list[float]] = [[], []]
+    after_control = 0
     for t_ns, scene in scenes:
-        rec = records[t_ns]  # a scene is drawn from the /control record of its log time
+        rec = records[t_ns]
+        if isinstance(rec, MonitorRecord):
+            after_control += 1
+            assert "bar_reference" not in ents_of(scene)  # no reference once our control stopped
         ents = {e["id"]: e for e in scene["entities"]}
         bar = ents["bar"]["cubes"][0]
         np.testing.assert_allclose(_vec(bar["pose"]["position"]), _a(rec.bar.p), atol=1e-9)
@@ -118,7 +131,7 @@ def test_scene_and_transforms_are_where_the_records_and_the_world_say(
         tf = {x["child_frame_id"]: x for x in tfs[t_ns]["transforms"]}
         assert all(x["parent_frame_id"] == "world" for x in tf.values())
         np.testing.assert_allclose(_vec(tf["bar"]["translation"]), _a(rec.bar.p), atol=1e-9)
-        if rec.ref is not None:
+        if isinstance(rec, ControlRecord) and rec.ref is not None:
             ghost = ents["bar_reference"]["cubes"][0]
             np.testing.assert_allclose(_vec(ghost["pose"]["position"]), _a(rec.ref.p), atol=1e-9)
             assert ghost["color"]["a"] < 0.5  # a ghost
@@ -138,9 +151,10 @@ def test_scene_and_transforms_are_where_the_records_and_the_world_say(
             np.testing.assert_allclose(a, _a(rec.vehicles[i].p), atol=1e-9)
             d = params.vehicles[i].d
             np.testing.assert_allclose(b, _a(rec.bar.p) + d * _a(rec.bar.n), atol=1e-9)
-            if rec.phase is Phase.PLAN:
+            if isinstance(rec, ControlRecord) and rec.phase is Phase.PLAN:
                 taut_lengths[i].append(float(np.linalg.norm(a - b)))
                 assert ents[f"cable/{vid}"]["texts"][0]["text"].startswith(f"{vid}: nominal")
+    assert after_control > 0  # the landing under the autopilots is in the scene too
     # the world's ground truth: carried, each cable is taut at its configured length
     for i in range(2):
         assert taut_lengths[i], "no scene in the plan"

@@ -14,7 +14,6 @@ import dataclasses
 import json
 import logging
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -22,6 +21,7 @@ from flightapp.clock import WallClock
 from flightapp.config import load_mission
 from flightapp.links.base import LinkError
 from flightapp.links.pymavlink_link import PymavlinkLink
+from flightapp.log.flightlog import FlightLogWriter, read_log
 from flightapp.mocap.adapters import body_map
 from flightapp.mocap.receiver import MocapReceiver
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions
@@ -46,20 +46,25 @@ def assert_no_key(text: str, where: str) -> None:
         assert n not in text, f"signing key found in {where}"
 
 
-class CollectingLog:
-    """A FlightLogWriter stand-in: keeps every record (the runtime only calls write)."""
+def everything_in(log: Path) -> str:
+    """Every message of every channel of a flight log (the Foxglove ones too) and its metadata,
+    decompressed, as text: where a key that reached the log would be."""
+    from mcap.reader import make_reader
 
-    def __init__(self) -> None:
-        self.records: list[tuple[str, float, Any]] = []
-        self.path = Path("collected.mcap")
-
-    def write(self, topic: str, t: float, payload: Any) -> None:
-        self.records.append((topic, t, payload))
+    with open(log, "rb") as fh:
+        reader = make_reader(fh)
+        parts = [repr(md.metadata) for md in reader.iter_metadata()]
+        for _schema, channel, message in reader.iter_messages():
+            parts.append(channel.topic)
+            parts.append(message.data.decode("latin-1"))
+    return "\n".join(parts)
 
 
 @pytest.mark.timeout(30)
 @pytest.mark.asyncio
-async def test_signing_key_never_logged(caplog: pytest.LogCaptureFixture) -> None:
+async def test_signing_key_never_logged(
+    caplog: pytest.LogCaptureFixture, tmp_path: Path
+) -> None:
     caplog.set_level(logging.DEBUG)
     mission = load_mission(MISSION)
     base = link_settings(
@@ -69,25 +74,24 @@ async def test_signing_key_never_logged(caplog: pytest.LogCaptureFixture) -> Non
     clock = WallClock()
     links = (PymavlinkLink(settings[0], clock), PymavlinkLink(settings[1], clock))
     receiver = MocapReceiver(body_map(mission), clock)
-    flog = CollectingLog()
+    flog = FlightLogWriter(tmp_path / "flight.mcap")
     rt = FlightRuntime(
         mission,
         clock,
         links,
         receiver,
-        flog,  # type: ignore[arg-type]
+        flog,
         RuntimeOptions(assume_yes=True, connect_timeout_s=0.2, mocap_timeout_s=0.2),
     )
     summary = await asyncio.wait_for(rt.run(), 20.0)
     for link in links:
         await link.close()
     assert summary.aborted  # nobody answered
-    topics = {t for t, _, _ in flog.records}
+    flog.close()
+    topics = {r.topic for r in read_log(flog.path)}
     assert {"/flight", "/event", "/summary"} <= topics
     texts = {
-        "log records (/flight, /event, /summary)": json.dumps(
-            [r[2] for r in flog.records], default=repr
-        ),
+        "the flight log (every channel, metadata)": everything_in(flog.path),
         "summary": repr(summary) + json.dumps(summary.as_json(), default=repr),
         "events": repr(rt.events),
         "logging": "\n".join(

@@ -19,10 +19,19 @@ _RUNTIME_DIR_KEY = pytest.StashKey[str]()
 def pytest_configure(config: pytest.Config) -> None:
     """Each test process (each xdist worker too) gets its own XDG_RUNTIME_DIR: the control sockets
     of its flights are the only ones `flightapp monitor` / `abort` find there, whatever else runs
-    on the machine, and no test leaves a socket in the user's real runtime directory."""
+    on the machine, and no test leaves a socket in the user's real runtime directory; and its own
+    range of ports for --auto-ports."""
     d = tempfile.mkdtemp(prefix="flightapp-tests-")
     config.stash[_RUNTIME_DIR_KEY] = d
     os.environ["XDG_RUNTIME_DIR"] = d
+    # --auto-ports hands out a port, releases it and a peer binds it later: two xdist workers
+    # could be handed the same one. Each worker takes its ports from its own slice of 20000-31999
+    # (below Linux's ephemeral range, where the OS's own bind(0) picks) instead.
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    k = int(worker[2:]) if worker[2:].isdigit() else 0
+    size = 12000 // max(1, count)
+    os.environ["FLIGHTAPP_PORT_RANGE"] = f"{20000 + k * size}-{20000 + (k + 1) * size - 1}"
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:

@@ -31,7 +31,7 @@ from collections.abc import Callable
 from typing import Protocol
 
 from flightapp.clock import Clock
-from flightapp.mavlink.udp import EndpointStats
+from flightapp.mavlink.udp import EndpointStats, free_port
 from flightapp.mavlink.url import SerialUrl, TcpUrl
 
 log = logging.getLogger(__name__)
@@ -433,8 +433,6 @@ class SerialEndpoint(_StreamEndpoint):
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A TCP port free on `host` right now, chosen by the OS (for a server that must be named
-    before it listens; a race with other binders remains, as with free_udp_port)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+    """A TCP port free on `host` right now, for a server that must be named before it listens
+    (flightapp.mavlink.udp.free_port: FLIGHTAPP_PORT_RANGE applies)."""
+    return free_port(socket.SOCK_STREAM, host)

@@ -8,7 +8,9 @@ fast and never blocks), so no queue can grow.
 from __future__ import annotations
 
 import asyncio
+import errno
 import logging
+import os
 import socket
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -112,9 +114,48 @@ class UdpEndpoint:
             self._transport = None
 
 
+PORT_RANGE_ENV = "FLIGHTAPP_PORT_RANGE"
+
+
+class _PortCursor:
+    """Where the next free port is looked for inside FLIGHTAPP_PORT_RANGE (one per process)."""
+
+    next: int | None = None
+
+
+def free_port(kind: int, host: str = "127.0.0.1") -> int:
+    """A port of socket `kind` (SOCK_DGRAM, SOCK_STREAM) free on `host` right now, for a peer that
+    must be told a port before it binds (--auto-ports). The port is released when this returns,
+    so another process can take it before the peer binds: with FLIGHTAPP_PORT_RANGE=LO-HI set, the
+    ports come from that range instead of the OS's ephemeral ones, each call the next free one (a
+    process never hands out the same port twice before the range wraps), so processes that run
+    flights side by side (test workers, campaign workers) given disjoint ranges cannot collide."""
+    spec = os.environ.get(PORT_RANGE_ENV)
+    if not spec:
+        with socket.socket(socket.AF_INET, kind) as s:
+            s.bind((host, 0))
+            return int(s.getsockname()[1])
+    try:
+        lo_s, hi_s = spec.split("-")
+        lo, hi = int(lo_s), int(hi_s)
+    except ValueError:
+        raise ValueError(f"{PORT_RANGE_ENV}={spec!r}: expected LO-HI, e.g. 20000-23999") from None
+    if not 1024 <= lo <= hi <= 65535:
+        raise ValueError(f"{PORT_RANGE_ENV}={spec!r}: expected 1024 <= LO <= HI <= 65535")
+    n = hi - lo + 1
+    start = _PortCursor.next if _PortCursor.next is not None and lo <= _PortCursor.next <= hi else lo
+    for k in range(n):
+        port = lo + (start - lo + k) % n
+        with socket.socket(socket.AF_INET, kind) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+        _PortCursor.next = lo + (port - lo + 1) % n
+        return port
+    raise OSError(errno.EADDRINUSE, f"no free port in {PORT_RANGE_ENV}={spec}")
+
+
 def free_udp_port(host: str = "127.0.0.1") -> int:
-    """A UDP port that is free on `host` right now, chosen by the OS (for a peer that must be told
-    a port before it binds; a race with other binders remains, as with any such helper)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+    """A UDP port that is free on `host` right now (`free_port`)."""
+    return free_port(socket.SOCK_DGRAM, host)

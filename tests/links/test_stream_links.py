@@ -201,3 +201,4 @@ async def test_the_dropped_share_of_setpoints_is_what_the_supervisor_sees() -> N
     for _ in range(100):
         link.send_attitude_target(sp)
     assert link.status().link_tx_drop_fraction < 0.01  # the line recovered
+

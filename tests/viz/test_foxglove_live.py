@@ -21,6 +21,10 @@ from tests.viz.conftest import fly, short_hover
 from tests.viz.protobuf import decode
 from tests.viz.wsclient import FoxgloveClient
 
+# wall clock and real sockets, and the server's restart rebinds its port: with the wall-clock
+# tests, alone on the machine, where no other worker's free-port picks can take that port
+pytestmark = pytest.mark.realtime
+
 RATE_HZ = 10.0  # not the default 20: the configured rate is the one served and logged
 
 

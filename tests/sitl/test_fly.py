@@ -107,7 +107,11 @@ def test_hover_tracks_the_take_off_and_landing_references(tmp_path: Path) -> Non
 def test_hover_with_one_vehicle_on_each_backend(tmp_path: Path, backends: tuple[str, str]) -> None:
     """The paper flew two different flight controllers: one vehicle through each backend, either way
     round (real time: MAVSDK runs its own wall-clock timers)."""
-    over = [f"vehicles[0].link.backend={backends[0]}", f"vehicles[1].link.backend={backends[1]}"]
+    over = [
+        f"vehicles[0].link.backend={backends[0]}",
+        f"vehicles[1].link.backend={backends[1]}",
+        "plan.steps[0].goto.duration=8.0",  # of 20 s: settled within 3 s (the lockstep hover)
+    ]
     s = fly_sitl("hover.yaml", tmp_path, over, speed=1.0)
     _assert_safe_completion(s)
     assert s.bar_pos_err_final_m is not None

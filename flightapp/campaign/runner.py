@@ -40,9 +40,30 @@ class Pool(Protocol):
     def close(self) -> None: ...
 
 
-def _ignore_sigint() -> None:
+# --auto-ports hands a flight ports it binds later; workers flying side by side must not be
+# handed the same ones: each takes its own slice of this range (or of FLIGHTAPP_PORT_RANGE)
+DEFAULT_PORT_RANGE = (20000, 31999)  # below Linux's ephemeral range
+
+
+def worker_port_range(k: int, workers: int, parent: str | None) -> str:
+    """Worker k's slice of the parent's FLIGHTAPP_PORT_RANGE (LO-HI), or of DEFAULT_PORT_RANGE."""
+    lo, hi = DEFAULT_PORT_RANGE
+    if parent:
+        lo_s, hi_s = parent.split("-")
+        lo, hi = int(lo_s), int(hi_s)
+    size = (hi - lo + 1) // max(1, workers)
+    return f"{lo + k * size}-{lo + (k + 1) * size - 1}"
+
+
+def _init_worker(counter: Any, workers: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's clean-stop handler
+    from flightapp.mavlink.udp import PORT_RANGE_ENV
+
+    with counter.get_lock():
+        k = counter.value
+        counter.value += 1
+    os.environ[PORT_RANGE_ENV] = worker_port_range(k, workers, os.environ.get(PORT_RANGE_ENV))
 
 
 def _ready() -> bool:
@@ -54,7 +75,10 @@ class LocalPool:
 
     def __init__(self, workers: int) -> None:
         ctx = multiprocessing.get_context("spawn")
-        self._ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_ignore_sigint)
+        counter = ctx.Value("i", 0)  # each worker's index: its port slice (worker_port_range)
+        self._ex = ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=_init_worker, initargs=(counter, workers)
+        )
         # start the workers now, with SIGINT ignored: a child started with SIGINT ignored keeps it
         # ignored from its first instruction (Python installs KeyboardInterrupt only over the
         # default), so a Ctrl-C while a worker is still importing cannot break the pool

@@ -73,3 +73,14 @@ def test_bad_files(tmp_path: Path) -> None:
     bad.write_text("not parquet")
     with pytest.raises(ResultsFormatError, match="not a Parquet file"):
         read_rows(bad)
+
+
+def test_each_local_worker_gets_its_own_port_slice() -> None:
+    from flightapp.campaign.runner import worker_port_range
+
+    assert [worker_port_range(k, 2, None) for k in (0, 1)] == ["20000-25999", "26000-31999"]
+    # inside a test worker's slice (tests/conftest.py), disjoint again
+    assert [worker_port_range(k, 2, "20000-25999") for k in (0, 1)] == [
+        "20000-22999",
+        "23000-25999",
+    ]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from flightapp.cli.common import (
@@ -31,22 +32,30 @@ def add_plot(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(run=_run_plot)
 
 
-def _run_plot(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from flightapp.report.plot import plot_flight
-
+def _write_from_log(
+    args: argparse.Namespace,
+    suffix: str,
+    write: Callable[[Path, Path], object],
+    errors: tuple[type[Exception], ...] = (ValueError,),
+) -> int:
+    """`plot` and `report`: LOG -> the output file (default: LOG with `suffix`), its path printed."""
     log_path = existing_log(args.log)
     if log_path is None:
         return EXIT_INVALID
-    out = Path(args.output) if args.output else log_path.with_suffix(".png")
+    out = Path(args.output) if args.output else log_path.with_suffix(suffix)
     try:
-        plot_flight(log_path, out)
-    except ValueError as e:
+        write(log_path, out)
+    except errors as e:
         print(f"flightapp: {e}", file=sys.stderr)
         return EXIT_INVALID
     print(out)
     return EXIT_OK
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from flightapp.report.plot import plot_flight
+
+    return _write_from_log(args, ".png", plot_flight)
 
 
 def add_replay(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -133,21 +142,9 @@ def add_report(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def _run_report(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from flightapp.report.markdown import write_report
 
-    log_path = existing_log(args.log)
-    if log_path is None:
-        return EXIT_INVALID
-    out = Path(args.output) if args.output else log_path.with_suffix(".md")
-    try:
-        write_report(log_path, out)
-    except (ValueError, OSError) as e:
-        print(f"flightapp: {e}", file=sys.stderr)
-        return EXIT_INVALID
-    print(out)
-    return EXIT_OK
+    return _write_from_log(args, ".md", write_report, (ValueError, OSError))
 
 
 def add_calibrate(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

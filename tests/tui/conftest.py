@@ -14,6 +14,11 @@ from flightapp.runtime.app import RuntimeOptions
 from flightapp.runtime.launch import LaunchOptions, run_flight
 from tests.sitl.flights import MISSIONS
 
+# a quick take-off and landing: the dashboard tests' flights (tests/tui/test_end_to_end.py too)
+FAST_TIMING = ProfileTiming(
+    climb_s=3.0, lift_s=2.0, ascend_speed=0.5, min_transition_s=2.0, release_s=2.0, descend_s=3.0
+)
+
 
 @pytest.fixture(scope="session")
 def sitl_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -35,14 +40,7 @@ def sitl_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
         auto_ports=True,
         log_dir=tmp,
         runtime=RuntimeOptions(assume_yes=True, max_duration_s=90.0),
-        timing=ProfileTiming(
-            climb_s=3.0,
-            lift_s=2.0,
-            ascend_speed=0.5,
-            min_transition_s=2.0,
-            release_s=2.0,
-            descend_s=3.0,
-        ),
+        timing=FAST_TIMING,
         install_signal_handlers=False,
     )
     s = run_flight(mission, opts)

@@ -12,7 +12,6 @@ from pathlib import Path
 import pytest
 
 from flightapp.config import load_mission
-from flightapp.flight.profile import ProfileTiming
 from flightapp.runtime.app import RuntimeOptions
 from flightapp.runtime.events import FlightSummary
 from flightapp.runtime.launch import LaunchOptions, run_flight
@@ -20,6 +19,7 @@ from flightapp.runtime.operator import CommandInbox
 from flightapp.tui.app import MIN_SIZE, DashboardApp
 from flightapp.tui.source import ENDED_TEXT, SocketSource
 from tests.sitl.flights import MISSIONS
+from tests.tui.conftest import FAST_TIMING
 from tests.tui.test_dashboard import until
 
 
@@ -30,14 +30,7 @@ def _options(sock: Path, log_dir: Path) -> LaunchOptions:
         auto_ports=True,
         log_dir=log_dir,
         runtime=RuntimeOptions(max_duration_s=90.0, control_socket=sock, confirm_via_inbox=True),
-        timing=ProfileTiming(
-            climb_s=3.0,
-            lift_s=2.0,
-            ascend_speed=0.5,
-            min_transition_s=2.0,
-            release_s=2.0,
-            descend_s=3.0,
-        ),
+        timing=FAST_TIMING,
         install_signal_handlers=False,
     )
 

@@ -364,8 +364,11 @@ def main(argv: list[str] | None = None) -> int:
     live = None
     if args.foxglove is not None:
         from flightapp.viz.foxglove_live import FoxgloveAddress, LiveServer
+        from flightapp.viz.foxglove_log import channel_specs
 
-        live = LiveServer(FoxgloveAddress("127.0.0.1", args.foxglove))
+        live = LiveServer(
+            FoxgloveAddress("127.0.0.1", args.foxglove), channel_specs(mission.vehicle_ids)
+        )
     opts = LaunchOptions(
         sim=False,
         log_dir=Path(args.log_dir),

@@ -109,7 +109,7 @@ def _run_fly(args: argparse.Namespace) -> int:
 
     try:  # before any link opens: a bad address, rate or a taken port is refused here
         rate = foxglove_rate(args)
-        live = start_foxglove(args)
+        live = start_foxglove(args, mission.vehicle_ids)
     except FoxgloveError as e:
         print(f"flightapp: {e}", file=sys.stderr)
         return EXIT_INVALID

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 LOOPBACK = ("127.0.0.1", "::1", "localhost")
@@ -42,14 +43,16 @@ def foxglove_rate(args: argparse.Namespace) -> float:
     return float(rate)
 
 
-def start_foxglove(args: argparse.Namespace) -> Any:
-    """The live server of --foxglove (a viz.foxglove_live.LiveServer), or None without it. Raises
-    FoxgloveError for an address that does not parse or a server that cannot start."""
+def start_foxglove(args: argparse.Namespace, vehicle_ids: Sequence[str]) -> Any:
+    """The live server of --foxglove (a viz.foxglove_live.LiveServer) with the channels of a flight
+    of `vehicle_ids` declared, or None without it. Raises FoxgloveError for an address that does
+    not parse or a server that cannot start."""
     if args.foxglove is None:
         return None
     from flightapp.viz.foxglove_live import LiveServer, parse_address
+    from flightapp.viz.foxglove_log import channel_specs
 
-    server = LiveServer(parse_address(args.foxglove))
+    server = LiveServer(parse_address(args.foxglove), channel_specs(vehicle_ids))
     print(f"flightapp: Foxglove live on {server.url}", file=sys.stderr)
     if server.host not in LOOPBACK:
         print(

@@ -105,11 +105,11 @@ def _replay_foxglove(args: argparse.Namespace, log_path: Path) -> int:
     """The log served live (headless): waits for a client's subscription, plays at --speed, ends
     with the log. Exit 2 for a log it cannot serve (named reason)."""
     from flightapp.log.flightlog import LogFormatError
-    from flightapp.viz.foxglove_live import FoxgloveError, replay_log
+    from flightapp.viz.foxglove_live import FoxgloveError, log_geometry, replay_log
 
     try:
         rate = foxglove_rate(args)
-        server = start_foxglove(args)
+        server = start_foxglove(args, log_geometry(log_path).vehicle_ids)
     except FoxgloveError as e:
         print(f"flightapp: {e}", file=sys.stderr)
         return EXIT_INVALID

@@ -38,6 +38,7 @@ __all__ = [
     "FoxgloveAddress",
     "FoxgloveError",
     "LiveServer",
+    "log_geometry",
     "parse_address",
     "replay_log",
 ]
@@ -46,7 +47,6 @@ log = logging.getLogger(__name__)
 
 DEFAULT_PORT = 8765  # Foxglove's default for a WebSocket connection
 SUBSCRIBE_GRACE_S = 0.5
-RESTART_WITHIN_S = 2.0  # the declaration's restart: how long to try to bind the port again
 DEFAULT_BACKLOG = 256  # messages per client; ~1 s of every channel at the default 20 Hz
 
 
@@ -87,28 +87,34 @@ class LiveServer:
     """A Foxglove WebSocket server with its own SDK context (no global state: two servers, or a
     test's, do not share channels).
 
-    The flight's channels are declared once, all together (`advertise`), and the SDK server is
-    then restarted on the same port with every channel already in its context. Why: the SDK
-    (connected_client.rs `advertise_channels`, read in its 0.26 source; 0.30.3 reproduces it)
+    Every channel of the flight is created in the context *before* the server starts (`specs`):
+    a client then reads the advertisement of every channel before the SDK reads its first
+    message, so it can subscribe to any of them at once. Why not create them as they come: the
+    SDK (connected_client.rs `advertise_channels`, read in its 0.26 source; 0.30.3 reproduces it)
     sends a connected client the advertisement of a newly created channel *before* it records the
     channel for that client, so a client that subscribes as soon as it reads the advertisement
     (the Foxglove app and the tests' client do) can be refused ("unknown channel") and never get
     that channel for the whole flight (seen on a loaded machine: the live test lost /control).
-    The channels that exist when a client connects are advertised before the SDK reads the
-    client's first message: no race. A client connected before the declaration (it saw no channel
-    yet) is disconnected once by the restart; the Foxglove app reconnects by itself."""
+    The flight's channels are known before take-off (foxglove_log.channel_specs: the vehicles'
+    ids), so the CLI declares them when it starts the server, before any link opens."""
 
-    def __init__(self, address: FoxgloveAddress, backlog: int = DEFAULT_BACKLOG) -> None:
+    def __init__(
+        self,
+        address: FoxgloveAddress,
+        specs: Sequence[ChannelSpec] = (),
+        backlog: int = DEFAULT_BACKLOG,
+    ) -> None:
         self._ctx = foxglove.Context()
         self._subs = _Subscriptions()
         self.host = address.host
         self._backlog = backlog
-        self._server = self._start(address.port)
         self._channels: dict[str, foxglove.Channel] = {}
-        self._declared = False
+        for spec in specs:  # before the server: no client can be connected yet (class doc)
+            self._channel(spec)
+        self._server = self._start(address.port)
         self.published = 0
         self._closed = False
-        self.failed: str | None = None  # why the server stopped serving (logged once)
+        self.late_channels: list[str] = []  # created while serving (the SDK's race applies)
 
     def _start(self, port: int) -> WebSocketServer:
         try:
@@ -121,6 +127,8 @@ class LiveServer:
                 message_backlog_size=self._backlog,
             )
         except Exception as e:  # the SDK raises its own RuntimeError for a bind failure
+            for ch in self._channels.values():
+                ch.close()
             raise FoxgloveError(f"--foxglove {self.host}:{port}: cannot serve ({e})") from None
 
     @property
@@ -137,33 +145,19 @@ class LiveServer:
         return self._subs.any.wait(timeout)
 
     def advertise(self, specs: Sequence[ChannelSpec]) -> None:
-        """Declare the flight's channels (once, before their first message; see the class doc).
-        A failed restart (the port taken in between) stops the live view, logged; the flight and
-        its log go on (the view is not flight-critical)."""
-        if self._closed or self._declared:
-            for spec in specs:  # a second declaration: created live (the SDK's race applies)
-                self._channel(spec)
+        """The sink's declaration (foxglove_log.FoxgloveSink): the channels were created with the
+        server; one that was not is created now, while clients may be connected, and logged (a
+        client that subscribes to it at once may be refused: the class doc)."""
+        if self._closed:
             return
-        self._declared = True
-        port = self.port
-        self._server.stop()  # no client may be connected while the channels are created
         for spec in specs:
-            self._channel(spec)
-        # the port is free again a moment after the stop, not always at once (measured: 3 of 20
-        # restarts with two clients needed one retry, 10 ms later)
-        deadline = time.monotonic() + RESTART_WITHIN_S
-        while True:
-            try:
-                self._server = self._start(port)
-                return
-            except FoxgloveError as e:
-                if time.monotonic() < deadline:
-                    time.sleep(0.01)
-                    continue
-                self.failed = str(e)
-                self.close()
-                log.error("foxglove live view stopped: %s; the flight log goes on", e)
-                return
+            if spec.topic not in self._channels:
+                self._channel(spec)
+                self.late_channels.append(spec.topic)
+                log.warning(
+                    "foxglove: channel %s declared after the server started: a client may miss it",
+                    spec.topic,
+                )
 
     def _channel(self, spec: ChannelSpec) -> foxglove.Channel:
         """The channel of `spec`, created (advertised to every client) if it was not yet."""
@@ -212,9 +206,9 @@ def replay_log(
     log's own LogFormatError / LogVersionError."""
     if not (math.isfinite(speed) and speed > 0):
         raise FoxgloveError(f"--speed must be a finite K > 0, got {speed}")
-    geometry = _log_geometry(path)
+    geometry = log_geometry(path)
     view = FoxgloveView(geometry, [server], rate_hz)
-    server.advertise(channel_specs(geometry))
+    server.advertise(channel_specs(geometry.vehicle_ids))
     t_wall0: float | None = None
     t_log0 = 0.0
     n = 0
@@ -234,7 +228,9 @@ def replay_log(
     return n
 
 
-def _log_geometry(path: Path) -> SceneGeometry:
+def log_geometry(path: Path) -> SceneGeometry:
+    """The scene geometry a flight log carries in its metadata; FoxgloveError (the reason) for a
+    log without it."""
     try:
         with open(path, "rb") as fh:
             for md in make_reader(fh).iter_metadata():

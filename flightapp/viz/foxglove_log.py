@@ -101,15 +101,16 @@ def _log_spec(topic: str) -> ChannelSpec:
     return ChannelSpec(topic, ch.schema_name, "jsonschema", json_schema_bytes(ch), "json")
 
 
-def channel_specs(geometry: SceneGeometry) -> list[ChannelSpec]:
+def channel_specs(vehicle_ids: Sequence[str]) -> list[ChannelSpec]:
     """Every channel a flight's view publishes: the log's and the Foxglove ones (a live server
-    advertises them all up front, so a client can subscribe before the first message)."""
+    creates them all before it serves, so a client can subscribe before the first message).
+    They depend on the vehicles' ids only, known from the mission before anything connects."""
     fox: list[tuple[str, type[FoxgloveMessage]]] = [
         (TF_TOPIC, FrameTransforms),
         (SCENE_TOPIC, SceneUpdate),
         (BAR_POSE_TOPIC, PoseInFrame),
         (REFERENCE_POSE_TOPIC, PoseInFrame),
-        *((vehicle_pose_topic(v), PoseInFrame) for v in geometry.vehicle_ids),
+        *((vehicle_pose_topic(v), PoseInFrame) for v in vehicle_ids),
         (LOG_TOPIC, Log),
     ]
     return [_log_spec(t) for t in CHANNELS] + [_spec_of(t, m) for t, m in fox]
@@ -255,7 +256,7 @@ def attach_to_log(
     sinks: list[FoxgloveSink] = [McapSink(flight_log.mcap_writer)]
     if live is not None:
         sinks.append(live)
-        live.advertise(channel_specs(geometry))  # before take-off: a client subscribes at once
+        live.advertise(channel_specs(geometry.vehicle_ids))  # declared with the server (LiveServer)
     view = FoxgloveView(geometry, sinks, rate_hz)
     flight_log.add_tap(view)
     return view

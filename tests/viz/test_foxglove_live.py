@@ -16,13 +16,12 @@ from mcap.reader import make_reader
 from flightapp.runtime.app import RuntimeOptions
 from flightapp.viz.foxglove_live import FoxgloveAddress, FoxgloveError, LiveServer, parse_address
 from flightapp.viz.foxglove_log import ChannelSpec, channel_specs
-from flightapp.viz.foxglove_scene import SceneGeometry
 from tests.viz.conftest import fly, short_hover
 from tests.viz.protobuf import decode
 from tests.viz.wsclient import FoxgloveClient
 
-# wall clock and real sockets, and the server's restart rebinds its port: with the wall-clock
-# tests, alone on the machine, where no other worker's free-port picks can take that port
+# wall clock: the flight is lockstep, but the clients, the SDK's threads and the publish timings
+# are real time, and their bounds (a stalled client slows nothing) are measured against it
 pytestmark = pytest.mark.realtime
 
 RATE_HZ = 10.0  # not the default 20: the configured rate is the one served and logged
@@ -49,7 +48,9 @@ class TimedServer:
 def test_live_clients_get_the_scene_at_the_rate_and_a_stalled_one_slows_nothing(
     tmp_path: Path,
 ) -> None:
-    server = LiveServer(FoxgloveAddress("127.0.0.1", 0), backlog=64)
+    server = LiveServer(
+        FoxgloveAddress("127.0.0.1", 0), channel_specs(short_hover().vehicle_ids), backlog=64
+    )
     timed = TimedServer(server)
     good = FoxgloveClient(server.port, {"/tf", "/scene", "/control"})
     stalled = FoxgloveClient(server.port, {"/tf", "/scene", "/control"}, stall_after_subscribe=True)
@@ -152,29 +153,29 @@ def test_address_parses_and_a_taken_port_is_refused() -> None:
 
 
 @pytest.mark.timeout(60)
-def test_clients_connected_before_the_channels_subscribe_to_every_one() -> None:
+def test_clients_that_subscribe_at_once_get_every_channel() -> None:
     """The SDK advertises a channel created while a client is connected before it can take that
-    client's subscription (LiveServer's doc): the declaration restarts the server with every
-    channel in place, the clients reconnect and no subscription is refused. Several rounds of the
-    flight's own channel set, each with two clients that subscribe at once, as the Foxglove app."""
-    geometry = SceneGeometry(
-        vehicle_ids=("a", "b"), bar_length_m=1.0, attach_m=(0.5, 0.5), tension_limits_n=(1.0, 9.0)
-    )
-    specs = channel_specs(geometry)
+    client's subscription (LiveServer's doc): the server is built with every channel in place,
+    so clients that connect and subscribe at once (as the Foxglove app) are never refused.
+    Several rounds of the flight's own channel set, each with two clients."""
+    specs = channel_specs(("a", "b"))
     topics = {s.topic for s in specs}
     for _ in range(5):
-        server = LiveServer(FoxgloveAddress("127.0.0.1", 0))
+        server = LiveServer(FoxgloveAddress("127.0.0.1", 0), specs)
         clients = [FoxgloveClient(server.port, None) for _ in range(2)]
         try:
             for c in clients:
                 c.start()
-            deadline = time.monotonic() + 10.0
-            while any(c.server_info is None for c in clients) and time.monotonic() < deadline:
-                time.sleep(0.01)  # both connected to the server as it was before the flight
-            server.advertise(specs)
             for c in clients:
                 assert c.subscribed.wait(10.0), "a client never subscribed"
+            deadline = time.monotonic() + 10.0
+            while (
+                any({a.topic for a in c.channels.values()} != topics for c in clients)
+                and time.monotonic() < deadline
+            ):
+                time.sleep(0.01)
             time.sleep(0.2)  # the last subscription on its way to the server
+            server.advertise(specs)  # the flight's declaration: nothing new, nothing late
             for spec in specs:
                 server.publish(spec, b"{}", 1)
             deadline = time.monotonic() + 10.0
@@ -187,9 +188,19 @@ def test_clients_connected_before_the_channels_subscribe_to_every_one() -> None:
             for c in clients:
                 c.stop()
             server.close()
+        assert server.late_channels == []
         for c in clients:
             assert c.error is None, c.error
             assert c.status_errors == [], c.status_errors
-            assert c.connections == 2  # the one before the declaration, and after the restart
+            assert c.connections == 1  # no restart: one connection for the whole run
             assert {a.topic for a in c.channels.values()} == topics
             assert {r.topic for r in c.received} == topics
+
+
+def test_a_channel_declared_late_is_served_and_named() -> None:
+    server = LiveServer(FoxgloveAddress("127.0.0.1", 0), channel_specs(("a", "b")))
+    try:
+        server.advertise(channel_specs(("a", "c")))
+    finally:
+        server.close()
+    assert server.late_channels == ["/pose/c"]

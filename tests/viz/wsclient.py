@@ -1,7 +1,7 @@
 """A minimal Foxglove WebSocket protocol client, independent of the SDK: JSON advertise /
 unadvertise / subscribe / status, binary message data (op 0x01: subscription id u32, log time u64
 ns, payload, little-endian). Like the Foxglove app, it reconnects when the server goes away while
-it runs (LiveServer restarts once when the flight declares its channels) and subscribes afresh.
+it runs and subscribes afresh.
 
 It offers both names of the protocol: `foxglove.websocket.v1` (the ws-protocol spec) and
 `foxglove.sdk.v1`, the same protocol under the name the Foxglove SDK's server (0.30) accepts; that

@@ -246,21 +246,40 @@ FOXGLOVE = Path("<foxglove>")  # the side of a --foxglove comparison that serves
 
 
 @contextmanager
-def foxglove_client(enabled: bool) -> Iterator[tuple[str, ...]]:
-    """With `enabled`: a Foxglove client in this process (another thread), connecting from before
-    the app's take-off and reading every channel; yields the app's extra arguments (serve live on
-    a free port) and, after the flight, prints what the client received. Else yields ()."""
+def foxglove_client(enabled: bool, where: str = "process") -> Iterator[tuple[str, ...]]:
+    """With `enabled`: a Foxglove client connecting from before the app's take-off and reading
+    every channel; yields the app's extra arguments (serve live on a free port) and, after the
+    flight, prints what the client received. Else yields (). `where`: "process", the client in a
+    process of its own at nice 19 (tools/_benchfoxclient.py: a viewer on another machine, whose
+    CPU is not the flight host's); "thread", in this process (it takes its share of the 2 cores
+    from the app and the peer)."""
     if not enabled:
         yield ()
         return
     import socket
 
-    sys.path.insert(0, str(ROOT))
-    from tests.viz.wsclient import FoxgloveClient  # the tests' protocol client, SDK-independent
-
     with socket.socket() as s:  # a free TCP port from the OS (freed for the app to bind)
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
+    if where == "process":
+        proc = subprocess.Popen(
+            [sys.executable, str(ROOT / "tools" / "_benchfoxclient.py"), str(port)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            yield ("--foxglove", str(port))
+        finally:
+            out, _ = proc.communicate("", timeout=30)
+        got = json.loads(out.strip().splitlines()[-1]) if out.strip() else {"received": 0}
+        err = f" (client error: {got['error']})" if got.get("error") else ""
+        print(f"  foxglove: the client (own process, nice 19) received {got['received']} "
+              f"messages{err}", flush=True)  # fmt: skip
+        return
+    sys.path.insert(0, str(ROOT))
+    from tests.viz.wsclient import FoxgloveClient  # the tests' protocol client, SDK-independent
+
     client = FoxgloveClient(port, None, connect_within_s=60.0)
     client.start()
     try:
@@ -268,7 +287,8 @@ def foxglove_client(enabled: bool) -> Iterator[tuple[str, ...]]:
     finally:
         client.stop()
     err = f" (client error: {client.error!r})" if client.error is not None else ""
-    print(f"  foxglove: the client received {len(client.received)} messages{err}", flush=True)
+    print(f"  foxglove: the client (in the bench's process) received {len(client.received)} "
+          f"messages{err}", flush=True)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -311,6 +331,13 @@ def main(argv: list[str] | None = None) -> int:
         help="also fly each configuration serving Foxglove live (fly --foxglove) with a client "
         "connected and reading every channel, runs alternating without / with; a line gives the "
         "ratio with / without of each figure",
+    )
+    ap.add_argument(
+        "--foxglove-client",
+        choices=("process", "thread"),
+        default="process",
+        help="with --foxglove: the client in its own process at nice 19 (default; a viewer on "
+        "another machine) or in a thread of this process (its CPU shared with the app's host)",
     )
     ap.add_argument("--keep", action="store_true", help="keep the work directory (logs, stamps)")
     ap.add_argument(
@@ -374,7 +401,7 @@ def main(argv: list[str] | None = None) -> int:
             by_src: dict[Path | None, list[RunStats]] = {src: [] for src in sides}
             for _ in range(args.runs):
                 for src in sides:
-                    with foxglove_client(src is FOXGLOVE) as extra:
+                    with foxglove_client(src is FOXGLOVE, args.foxglove_client) as extra:
                         st, info = run_app_retry(
                             args.mission,
                             backend,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -73,6 +74,33 @@ def parse_address(text: str) -> FoxgloveAddress:
     return FoxgloveAddress(host, int(port_s))
 
 
+SERVER_NICE = 19  # the SDK threads' nice value (Linux: per thread); the flight's threads keep 0
+
+
+def _native_threads() -> set[int]:
+    """This process's threads that are not Python's (none off Linux, without /proc)."""
+    try:
+        tids = {int(t) for t in os.listdir("/proc/self/task")}
+    except OSError:
+        return set()
+    return tids - {t.native_id for t in threading.enumerate() if t.native_id is not None}
+
+
+def _renice(tids: set[int], nice: int) -> int:
+    """Set the nice value of these threads of this process (never lowers it: no privilege needed);
+    returns how many were changed. Only threads that are not Python's (the SDK's): a Python thread
+    at a low priority could hold the interpreter lock while the control loop waits for it."""
+    n = 0
+    for tid in tids:
+        try:
+            if os.getpriority(os.PRIO_PROCESS, tid) < nice:
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+                n += 1
+        except OSError:  # the thread ended, or not permitted: its priority stays
+            continue
+    return n
+
+
 class _Subscriptions(ServerListener):
     """The SDK's ServerListener (called on its threads): has any client subscribed yet?"""
 
@@ -104,6 +132,7 @@ class LiveServer:
         specs: Sequence[ChannelSpec] = (),
         backlog: int = DEFAULT_BACKLOG,
     ) -> None:
+        native_before = _native_threads()
         self._ctx = foxglove.Context()
         self._subs = _Subscriptions()
         self.host = address.host
@@ -112,6 +141,11 @@ class LiveServer:
         for spec in specs:  # before the server: no client can be connected yet (class doc)
             self._channel(spec)
         self._server = self._start(address.port)
+        # the SDK's own threads (Rust, they never hold the interpreter) yield the cores to the
+        # control loop: at the default priority their websocket work for a client took the
+        # loop's core often enough to raise its p99 (docs/foxglove.md, measured)
+        # (the threads the SDK started: named tokio-* a moment later, so not found by name)
+        self.reniced = _renice(_native_threads() - native_before, SERVER_NICE)
         self.published = 0
         self._closed = False
         self.late_channels: list[str] = []  # created while serving (the SDK's race applies)

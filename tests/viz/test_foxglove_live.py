@@ -204,3 +204,25 @@ def test_a_channel_declared_late_is_served_and_named() -> None:
     finally:
         server.close()
     assert server.late_channels == ["/pose/c"]
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="thread priorities via /proc")
+def test_the_sdk_threads_yield_the_cores_and_python_threads_keep_their_priority() -> None:
+    import os
+    import threading
+
+    from flightapp.viz.foxglove_live import SERVER_NICE
+
+    server = LiveServer(FoxgloveAddress("127.0.0.1", 0), channel_specs(("a", "b")))
+    try:
+        python = {t.native_id for t in threading.enumerate()}
+        prio = {
+            int(t): os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir("/proc/self/task")
+        }
+        names = {int(t): Path(f"/proc/self/task/{t}/comm").read_text().strip() for t in prio}
+    finally:
+        server.close()
+    sdk = {t for t, n in names.items() if n.startswith("tokio-")}
+    assert sdk, names  # the SDK runs its server on tokio threads
+    assert all(prio[t] == SERVER_NICE for t in sdk), (prio, names)
+    assert all(prio[t] == 0 for t in python if t in prio), prio  # the flight's threads: untouched

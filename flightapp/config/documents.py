@@ -216,6 +216,7 @@ class MissionConfig(SystemConfig):
         bad += unknown_vehicle_keys(("autopilot_params",), sim.autopilot_params, ids)
         bad += unknown_vehicle_keys(("battery_pct",), sim.battery_pct, ids)
         bad += unknown_vehicle_keys(("battery_capacity_mah",), sim.battery_capacity_mah, ids)
+        bad += unknown_vehicle_keys(("radios",), sim.radios, ids)
         raise_issues(bad)
         return sim
 

@@ -6,7 +6,16 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from flightapp.config.fields import NonEmptyText, NonNegative, Percent, Positive, Real, Strict, Vec3
+from flightapp.config.fields import (
+    Fraction,
+    NonEmptyText,
+    NonNegative,
+    Percent,
+    Positive,
+    Real,
+    Strict,
+    Vec3,
+)
 
 
 class SimDisturbance(Strict):
@@ -40,6 +49,7 @@ FaultKind = Literal[
     "mocap_jitter",  # mocap: arrival times jitter with std `delay` seconds (target 'mocap')
     "cable_break",  # physics: the vehicle's cable breaks
     "link_vanish",  # the API link's serial device vanishes for `duration`, then returns (USB)
+    "link_loss",  # the API link loses each frame with `probability` (direction in/out/both)
 ]
 _VEHICLE_FAULTS = (
     "drop_link",
@@ -49,6 +59,7 @@ _VEHICLE_FAULTS = (
     "reboot",
     "cable_break",
     "link_vanish",
+    "link_loss",
 )
 
 _STREAM_FAULTS = ("mocap_latency", "mocap_jitter")
@@ -67,8 +78,13 @@ class SimFault(Strict):
         "plan", description="plan: from the plan's start; world: from the SITL world's start"
     )
     duration: Positive | None = Field(None, description="[s]; None: permanent")
-    direction: Literal["in", "out", "both"] = Field("both", description="drop_link only")
+    direction: Literal["in", "out", "both"] = Field(
+        "both", description="drop_link, link_loss: in (to the autopilot), out (from it) or both"
+    )
     delay: Positive | None = Field(None, description="mocap_delay only [s]")
+    probability: Fraction | None = Field(
+        None, description="link_loss only: the chance that each frame is lost"
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> SimFault:
@@ -82,6 +98,8 @@ class SimFault(Strict):
                 f"{self.kind}: target 'mocap' is for the stream-wide faults "
                 f"({', '.join(_STREAM_FAULTS)}) and only for them"
             )
+        if (self.kind == "link_loss") != (self.probability is not None):
+            raise ValueError("`probability` is for link_loss, and link_loss needs it")
         if self.kind in _VEHICLE_FAULTS and self.target == "bar":
             raise ValueError(f"{self.kind} needs a vehicle id as target, not 'bar'")
         return self
@@ -101,6 +119,11 @@ class SimConfig(Strict):
     )
     disturbances: list[SimDisturbance] = Field(default_factory=list)
     faults: list[SimFault] = Field(default_factory=list)
+    radios: list[NonEmptyText] = Field(
+        default_factory=list,
+        description="vehicle ids whose emulated serial line is a SiK radio pair (RADIO_STATUS at "
+        "1 Hz towards the app); serial links only",
+    )
     autopilot_params: dict[str, dict[NonEmptyText, Real]] = Field(
         default_factory=dict, description="vehicle id -> parameter overrides of its mock autopilot"
     )

@@ -10,7 +10,7 @@ Delivery guarantees, stated in the names:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from enum import Enum
 from typing import Protocol
 
@@ -96,6 +96,22 @@ class LinkCounters:
 
 
 @dataclass(frozen=True, slots=True)
+class RadioStatus:
+    """The newest RADIO_STATUS a telemetry radio injected on the link (a SiK radio: system 51,
+    component 68): its own view of the air link, the only report of the uplink's state that a
+    real system gives (PX4 and ArduPilot leave SYS_STATUS's drop_rate_comm / errors_comm at 0)."""
+
+    age_s: float  # how long ago it arrived, when the traffic was read [s]
+    rssi: int  # local signal strength (SiK units, 0-255)
+    remrssi: int  # the remote radio's
+    txbuf: int  # free share of the radio's transmit buffer [%]: what waits to go up the air
+    noise: int
+    remnoise: int
+    rxerrors: int  # the local radio's receive errors (wraps at 65536)
+    fixed: int  # packets its error correction repaired
+
+
+@dataclass(frozen=True, slots=True)
 class LinkTraffic:
     """What a link carried, for the summary: throughput, losses both ways, queueing. None: the
     backend does not know (MAVSDK owns its transport)."""
@@ -112,9 +128,12 @@ class LinkTraffic:
     queue_bytes: int | None  # waiting to be sent when asked
     connects: int | None  # (re)connections of a stream (TCP, serial)
     disconnects: int | None
+    radio: RadioStatus | None = None  # None: no radio on the link reported itself
 
     def as_json(self) -> dict[str, object]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["radio"] = None if self.radio is None else asdict(self.radio)
+        return out
 
 
 class VehicleLink(Protocol):

@@ -35,6 +35,7 @@ from flightapp.links.base import (
     LinkError,
     LinkSettings,
     LinkTraffic,
+    RadioStatus,
     vision_covariance,
 )
 from flightapp.links.status import StatusTracker
@@ -100,12 +101,17 @@ class PymavlinkLink(CommandLongActions):
             sg.sign_outgoing = True
             sg.link_id = 0
             sg.timestamp = signing_timestamp(unix_time())
-            sg.allow_unsigned_callback = None
+            # a radio cannot sign what it injects (RADIO_STATUS); everything else must be signed
+            sg.allow_unsigned_callback = lambda _mav, msg_id: (
+                msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
+            )
             self._mav.check_signature = functools.partial(check_signature_first, self._mav)
         self._ep = make_endpoint(parse_url(settings.url), self._on_datagram)
         self._parse = parse_stream if self._ep.stream else parse_datagram
         self._ep.on_up = self._reconnected
         self._rx_seq: int | None = None  # the autopilot's last sequence number (gaps: losses)
+        # the newest RADIO_STATUS a radio injected, and when (the clock) [s]
+        self._radio: tuple[float, RadioStatus] | None = None
         self._drop_ema = 0.0  # share of recent setpoints dropped at the queue bound (~20 frames)
         self._tracker = StatusTracker(
             settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
@@ -165,8 +171,14 @@ class PymavlinkLink(CommandLongActions):
         return LinkTraffic(
             self.settings.vehicle_id, self.settings.url, c.rx_packets, c.rx_bad, c.rx_lost,
             c.tx_setpoints, e.tx_bytes, e.rx_bytes, e.tx_dropped_queue, self._ep.queue_bytes,
-            e.connects, e.disconnects,
+            e.connects, e.disconnects, self._radio_now(),
         )  # fmt: skip
+
+    def _radio_now(self) -> RadioStatus | None:
+        if self._radio is None:
+            return None
+        t, r = self._radio
+        return replace(r, age_s=round(self._clock.now() - t, 4))
 
     def endpoint_stats(self) -> EndpointStats:
         """Bytes each way, frames dropped at a full queue, (re)connections."""
@@ -213,6 +225,15 @@ class PymavlinkLink(CommandLongActions):
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             self.counters.rx_bad += 1
+            return
+        if mtype == "RADIO_STATUS":
+            # a radio's own report (SiK: system 51, component 68), not the autopilot's: not in its
+            # sequence; taken unsigned with signing on, as ArduPilot takes it (the figures steer
+            # nothing, they are recorded)
+            self._radio = self._clock.now(), RadioStatus(
+                0.0, int(msg.rssi), int(msg.remrssi), int(msg.txbuf),
+                int(msg.noise), int(msg.remnoise), int(msg.rxerrors), int(msg.fixed),
+            )  # fmt: skip
             return
         if self.settings.signing_key is not None and not getattr(msg, "_signed", False):
             self.counters.rx_bad += 1

@@ -156,6 +156,19 @@ class MonitorRecord(_Record, frozen=True, kw_only=True):
     autopilots: tuple[AutopilotState, AutopilotState]
 
 
+class RadioFigures(_Record, frozen=True, kw_only=True):
+    """A telemetry radio's newest RADIO_STATUS on the link (flightapp.links.base.RadioStatus)."""
+
+    age_s: F  # how old it was when the /link record was made [s]
+    rssi: int
+    remrssi: int
+    txbuf: int  # [%] free of the radio's transmit buffer
+    noise: int
+    remnoise: int
+    rxerrors: int
+    fixed: int
+
+
 class LinkFigures(_Record, frozen=True, kw_only=True):
     """One vehicle's link in a /link record: the counters since the flight started
     (flightapp.links.base.LinkTraffic; null where the backend cannot know them: MAVSDK owns its
@@ -185,6 +198,8 @@ class LinkFigures(_Record, frozen=True, kw_only=True):
     tx_share: F = None  # tx_bytes_per_s / capacity_bytes_per_s
     rx_share: F = None
     max_share: float = 0.8  # link.max_link_share: the budget's allowed share
+    # a radio's own report (RADIO_STATUS); null: none on this link (or an older log)
+    radio: RadioFigures | None = None
 
 
 class LinkRecord(_Record, frozen=True, kw_only=True):

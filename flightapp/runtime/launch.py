@@ -110,6 +110,10 @@ def link_settings(
                 target_system=v.link.system_id,
                 target_component=v.link.component_id,
                 signing_key=key,
+                # the link's own "connected" by the mission's limit, as the preflight and the
+                # supervisor judge it (a fixed 1.5 s called a link down that safety.link_lost_s
+                # allowed)
+                heartbeat_timeout=mission.config.safety.link_lost_s,
             )
         )
     return out[0], out[1]

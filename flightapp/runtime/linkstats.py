@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from flightapp.links.base import LinkTraffic
-from flightapp.log.records import LinkFigures, LinkRecord
+from flightapp.links.base import LinkTraffic, RadioStatus
+from flightapp.log.records import LinkFigures, LinkRecord, RadioFigures
 from flightapp.safety.bandwidth import LinkBudget
 
 LINK_PERIOD_S = 1.0  # [s of the flight's clock] between /link records
@@ -29,6 +29,15 @@ def _share(rate: float | None, capacity: float | None) -> float | None:
 
 
 ModeState = tuple[str | None, bool | None]  # the autopilot's reported mode name, armed
+
+
+def radio_figures(r: RadioStatus | None) -> RadioFigures | None:
+    if r is None:
+        return None
+    return RadioFigures(
+        age_s=r.age_s, rssi=r.rssi, remrssi=r.remrssi, txbuf=r.txbuf, noise=r.noise,
+        remnoise=r.remnoise, rxerrors=r.rxerrors, fixed=r.fixed,
+    )  # fmt: skip
 
 
 def figures(
@@ -68,6 +77,7 @@ def figures(
         tx_share=_share(tx, cap),
         rx_share=_share(rx, cap),
         max_share=0.8 if budget is None else budget.max_share,
+        radio=radio_figures(cur.radio),
     )
 
 

@@ -11,7 +11,7 @@ Pure: fed samples of the physics and the mock autopilots on the world's clock; n
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,11 +24,35 @@ class Touchdown:
 
 
 @dataclass(frozen=True, slots=True)
+class SenderGaps:
+    """The frames one sender's (sysid, compid) sequence numbers say an autopilot's link received
+    and missed, as PX4's MavlinkReceiver::update_rx_stats counts them per component."""
+
+    link: str  # the mock's link ("api", "gcs")
+    sysid: int
+    compid: int
+    received: int
+    lost: int  # gaps in the sender's sequence (frames sent that never arrived whole)
+
+
+@dataclass(frozen=True, slots=True)
+class LineTruth:
+    """What a vehicle's API link itself did to the frames (SITL only; a real one does not say)."""
+
+    lost_up: int = 0  # frames lost towards the autopilot (sim.faults link_loss)
+    lost_down: int = 0  # frames lost towards the app
+    overflow_down: int = 0  # frames towards the app an emulated line's full buffer dropped
+    radio_status: int = 0  # RADIO_STATUS frames the line injected as a SiK radio
+
+
+@dataclass(frozen=True, slots=True)
 class VehicleEnd:
     vehicle_id: str
     armed: bool
     on_ground: bool
     mode: str  # the mock autopilot's mode at the end
+    uplink: tuple[SenderGaps, ...] = ()  # what the autopilot received, per sender and link
+    api_link: LineTruth = LineTruth()
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,7 +80,14 @@ class SimOutcome:
         return {
             "safe": self.safe,
             "vehicles": [
-                {"id": v.vehicle_id, "armed": v.armed, "on_ground": v.on_ground, "mode": v.mode}
+                {
+                    "id": v.vehicle_id,
+                    "armed": v.armed,
+                    "on_ground": v.on_ground,
+                    "mode": v.mode,
+                    "uplink": [asdict(g) for g in v.uplink],
+                    "api_link": asdict(v.api_link),
+                }
                 for v in self.vehicles
             ],
             "bar_on_ground": self.bar_on_ground,

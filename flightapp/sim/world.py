@@ -26,6 +26,7 @@ from flightapp.sim.autopilot import (
     DropLink,
     Fault,
     LinkConfig,
+    LoseFrames,
     MockAutopilot,
     PilotTakeover,
     Reboot,
@@ -311,6 +312,12 @@ class SimWorld:
         if f.kind == "link_vanish":
             ap.inject(VanishLink(duration_s=f.duration))
             return None
+        if f.kind == "link_loss":
+            assert f.probability is not None  # SimFault's check
+            # seeded per vehicle: the same mission loses the same frames
+            seed = self.seed * 1000 + i
+            ap.inject(LoseFrames(f.probability, f.direction, duration_s=f.duration, seed=seed))
+            return None
         fault: Fault
         if f.kind == "refuse_arming":
             fault = RefuseArming()
@@ -350,7 +357,12 @@ class SimWorld:
     def _vehicle_end(self, i: int) -> VehicleEnd:
         ap = self.autopilots[i]
         return VehicleEnd(
-            self.vehicle_ids[i], ap.armed, self.world.vehicle_on_ground(i), ap.mode.name
+            self.vehicle_ids[i],
+            ap.armed,
+            self.world.vehicle_on_ground(i),
+            ap.mode.name,
+            uplink=ap.uplink_gaps(),
+            api_link=ap.line_truth(),
         )
 
     async def _physics(self) -> None:

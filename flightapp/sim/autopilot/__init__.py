@@ -5,6 +5,7 @@ from flightapp.sim.autopilot.config import AutopilotConfig, Counters
 from flightapp.sim.autopilot.faults import (
     DropLink,
     Fault,
+    LoseFrames,
     PilotTakeover,
     Reboot,
     RefuseArming,
@@ -22,6 +23,7 @@ __all__ = [
     "DropLink",
     "Fault",
     "LinkConfig",
+    "LoseFrames",
     "MockAutopilot",
     "PilotTakeover",
     "Reboot",

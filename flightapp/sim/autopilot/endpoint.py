@@ -10,6 +10,7 @@ import asyncio
 import functools
 import logging
 import math
+import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,7 +23,7 @@ from flightapp.mavlink.datagram import parse_datagram, parse_stream
 from flightapp.mavlink.signing import check_signature_first, signing_timestamp
 from flightapp.sim.autopilot import telemetry
 from flightapp.sim.autopilot.config import AutopilotConfig, Counters
-from flightapp.sim.autopilot.faults import DropLink, VanishLink
+from flightapp.sim.autopilot.faults import DropLink, LoseFrames, VanishLink
 from flightapp.sim.autopilot.params import ParamEncoding, decode_value, encode_value
 from flightapp.sim.autopilot.setpoints import (
     AttitudeTarget,
@@ -36,8 +37,9 @@ from flightapp.sim.autopilot.setpoints import (
     finite,
 )
 from flightapp.sim.autopilot.stream_transport import AnyLink, PtySerialLink, make_transport
-from flightapp.sim.autopilot.transport import Datagram, LinkConfig
+from flightapp.sim.autopilot.transport import Datagram, LineLoss, LinkConfig
 from flightapp.sim.autopilot.vehicle import Vehicle
+from flightapp.sim.truth import SenderGaps
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +53,15 @@ _RESULT_COUNTER = {
     M.MAV_RESULT_UNSUPPORTED: "cmd_unsupported",
     M.MAV_RESULT_TEMPORARILY_REJECTED: "cmd_temporarily_rejected",
 }
+
+
+@dataclass(slots=True)
+class SeqTrack:
+    """One sender's sequence on one link: received frames, gaps, the last number."""
+
+    last: int
+    received: int = 1
+    lost: int = 0
 
 
 @dataclass(slots=True)
@@ -91,6 +102,8 @@ class Endpoint:
         self.drop_in_until: float = -math.inf
         self.drop_out_until: float = -math.inf
         self._drop_links: set[str] | None = None  # None: all links
+        # (link, sysid, compid) -> that sender's sequence as received (uplink losses)
+        self.rx_seq: dict[tuple[str, int, int], SeqTrack] = {}
 
     # ------------------------------------------------------------------ links
     def make_link(self, cfg: LinkConfig) -> AnyLink:
@@ -159,6 +172,35 @@ class Endpoint:
             ls.link.vanish(seconds)
         else:  # a network link cannot unplug: its traffic stops both ways
             self.drop(DropLink("both", fault.link, fault.duration_s))
+
+    def lose(self, fault: LoseFrames) -> None:
+        ls = self.links.get(fault.link)
+        if ls is None:
+            raise ValueError(f"sys {self.sysid}: no link {fault.link!r} to lose frames on")
+        p = fault.probability
+        up = p if fault.direction in ("in", "both") else 0.0
+        down = p if fault.direction in ("out", "both") else 0.0
+        until = math.inf if fault.duration_s is None else self.clock.now() + fault.duration_s
+        ls.link.set_loss(LineLoss(up, down, until, random.Random(fault.seed), self.clock.now))
+
+    def uplink_gaps(self) -> tuple[SenderGaps, ...]:
+        return tuple(
+            SenderGaps(link, sysid, compid, t.received, t.lost)
+            for (link, sysid, compid), t in sorted(self.rx_seq.items())
+        )
+
+    def _count_seq(self, link: str, msg: Any) -> None:
+        """A sender's sequence gaps on this link, as PX4's receiver counts them per component
+        (MavlinkReceiver::update_rx_stats; modulo 256, where PX4's wrap case counts one short)."""
+        key = (link, int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        seq = int(msg.get_seq())
+        t = self.rx_seq.get(key)
+        if t is None:
+            self.rx_seq[key] = SeqTrack(seq)
+            return
+        t.lost += (seq - t.last - 1) % 256
+        t.received += 1
+        t.last = seq
 
     def clear_drops(self) -> None:
         self.drop_in_until = self.drop_out_until = -math.inf
@@ -249,6 +291,7 @@ class Endpoint:
                     log.debug("sys %d: bad data: %s", self.sysid, reason)
                 continue
             self.counters.rx_messages += 1
+            self._count_seq(link, msg)
             ls.link.heard(addr)
             try:
                 self._dispatch(link, msg)

@@ -54,7 +54,25 @@ class VanishLink:
     duration_s: float | None = None  # None: gone for good
 
 
-Fault = DropLink | RefuseArming | RejectOffboard | PilotTakeover | Reboot | VanishLink
+@dataclass(frozen=True, slots=True)
+class LoseFrames:
+    """The link loses whole frames at random (a radio's air losses): each frame in `direction`
+    ("in": towards the autopilot, "out": from it) is lost with `probability`, drawn from a
+    generator seeded with `seed` (the same flight loses the same frames). The transport counts
+    what it lost each way (the truth the gap counters on both ends are judged by)."""
+
+    probability: float
+    direction: Direction = "both"
+    link: str = "api"
+    duration_s: float | None = None  # None: until clear_faults()
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.probability <= 1.0:
+            raise ValueError(f"link_loss probability must be within [0, 1], got {self.probability}")
+
+
+Fault = DropLink | RefuseArming | RejectOffboard | PilotTakeover | Reboot | VanishLink | LoseFrames
 
 _KINDS: dict[str, type[Any]] = {
     "drop_link": DropLink,
@@ -63,6 +81,7 @@ _KINDS: dict[str, type[Any]] = {
     "pilot_takeover": PilotTakeover,
     "reboot": Reboot,
     "link_vanish": VanishLink,
+    "link_loss": LoseFrames,
 }
 
 
@@ -72,7 +91,8 @@ def fault_from_dict(d: dict[str, Any]) -> Fault:
     kind = args.pop("type", None)
     if kind not in _KINDS:
         raise ValueError(f"unknown fault type {kind!r}; one of {sorted(_KINDS)}")
-    if kind == "drop_link" and args.get("direction", "both") not in ("in", "out", "both"):
-        raise ValueError(f"drop_link direction must be in/out/both, got {args['direction']!r}")
+    directed = kind in ("drop_link", "link_loss")
+    if directed and args.get("direction", "both") not in ("in", "out", "both"):
+        raise ValueError(f"{kind} direction must be in/out/both, got {args['direction']!r}")
     fault: Fault = _KINDS[kind](**args)
     return fault

@@ -26,6 +26,7 @@ from flightapp.sim.autopilot.endpoint import Endpoint
 from flightapp.sim.autopilot.faults import (
     DropLink,
     Fault,
+    LoseFrames,
     PilotTakeover,
     Reboot,
     RefuseArming,
@@ -36,8 +37,10 @@ from flightapp.sim.autopilot.flavour import Flavour, Mode
 from flightapp.sim.autopilot.params import ParamStore
 from flightapp.sim.autopilot.px4 import Px4Flavour
 from flightapp.sim.autopilot.setpoints import AttitudeTarget, PositionTarget, VisionEstimate
+from flightapp.sim.autopilot.stream_transport import PtySerialLink
 from flightapp.sim.autopilot.vehicle import Vehicle
 from flightapp.sim.interfaces import ActuatorCommand, VehiclePort
+from flightapp.sim.truth import LineTruth, SenderGaps
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +138,23 @@ class MockAutopilot:
         """Decode one datagram and handle its messages. Never raises."""
         self.endpoint.handle_datagram(link, data, addr)
 
+    def uplink_gaps(self) -> tuple[SenderGaps, ...]:
+        """Per link and sender: frames received and the gaps in the sender's sequence."""
+        return self.endpoint.uplink_gaps()
+
+    def line_truth(self, name: str = "api") -> LineTruth:
+        """What the link itself lost each way (and an emulated line's overflow, its radio's
+        reports); zeros once the links are closed."""
+        ls = self.endpoint.links.get(name)
+        if ls is None:
+            return LineTruth()
+        link = ls.link
+        if isinstance(link, PtySerialLink):
+            return LineTruth(
+                link.lost_up, link.lost_down, link.tx_dropped_rate, link.radio_status_sent
+            )
+        return LineTruth(link.lost_up, link.lost_down)
+
     def link_port(self, name: str) -> int:
         """Local UDP port a link is bound to (after start)."""
         return self.endpoint.links[name].link.local_port
@@ -218,12 +238,16 @@ class MockAutopilot:
             self.reboot(fault.duration_s)
         elif isinstance(fault, VanishLink):
             self.endpoint.vanish(fault)
+        elif isinstance(fault, LoseFrames):
+            self.endpoint.lose(fault)
         else:  # pragma: no cover - exhaustive
             raise TypeError(f"unknown fault {fault!r}")
         log.info("sys %d: fault injected: %s", self.sysid, fault)
 
     def clear_faults(self) -> None:
         self.endpoint.clear_drops()
+        for ls in self.endpoint.links.values():
+            ls.link.set_loss(None)
         self.vehicle.refuse_arming = None
         self.vehicle.reject_offboard = False
 

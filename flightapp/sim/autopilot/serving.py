@@ -9,6 +9,7 @@ URL the app then connects with (so `flightapp fly --sim` flies through TCP or a 
   touched; the mock removes the symlink when it stops); the line carries BAUD / 10
   bytes per second (or the link's capacity_bytes_per_s), emulated, so saturation is visible.
 A mission listening on TCP (tcpin) would need the autopilot to connect out: not served (yet).
+A serial vehicle named in `sim.radios` gets a line that acts as a SiK radio pair (RADIO_STATUS).
 """
 
 from __future__ import annotations
@@ -35,9 +36,14 @@ def serve_api_link(
     device_prefix: Path,
     auto_ports: bool,
     capacity_bytes_per_s: float | None = None,
+    radio: bool = False,
 ) -> ServedLink:
     """The mock's API link for a mission url; ValueError naming the vehicle if not servable."""
     parsed = parse_url(url)
+    if radio and not isinstance(parsed, SerialUrl):
+        raise ValueError(
+            f"vehicle {vehicle_id}: sim.radios: {url} is not a serial link (a SiK radio is one)"
+        )
     if isinstance(parsed, TcpUrl):
         if parsed.mode == "in":
             raise ValueError(
@@ -52,7 +58,9 @@ def serve_api_link(
         path = Path(f"{device_prefix}.tty-{vehicle_id}")
         rate = capacity_bytes_per_s if capacity_bytes_per_s is not None else parsed.bytes_per_s
         return ServedLink(
-            LinkConfig("api", 0, transport="pty", device_path=str(path), bytes_per_s=rate),
+            LinkConfig(
+                "api", 0, transport="pty", device_path=str(path), bytes_per_s=rate, radio=radio
+            ),
             f"serial://{path}:{parsed.baud}",
         )
     return ServedLink(
@@ -66,9 +74,16 @@ def serve_sim_links(
     """Both vehicles' API links for `fly --sim`; ValueError naming the vehicle if one cannot be
     served."""
     vs = mission.config.vehicles
+    radios = mission.config.sim.radios  # ids checked at load (config.documents)
     out = [
         serve_api_link(
-            v.link.url, v.id, udp_api_ports[i], device_prefix, auto_ports, v.link.capacity_bytes_per_s
+            v.link.url,
+            v.id,
+            udp_api_ports[i],
+            device_prefix,
+            auto_ports,
+            v.link.capacity_bytes_per_s,
+            radio=v.id in radios,
         )
         for i, v in enumerate(vs)
     ]

@@ -10,16 +10,26 @@ With `LinkConfig.bytes_per_s`, the pty emulates a slow line (a 57600-baud radio 
 what the autopilot sends waits in a bounded transmit buffer drained at that rate (overflow: whole
 frames dropped, counted), and what the app sends is read at that rate only, so the app's side of
 the line backs up as a real one does. Saturation is then visible on both sides.
+
+With `LinkConfig.radio`, the line is a SiK radio pair: the ground radio injects RADIO_STATUS
+(system 51, component 68, as SiK's firmware does) towards the app once a second of the clock:
+`rxerrors` the frames the line lost towards the app (faults.LoseFrames), `txbuf` the free share of
+its uplink buffer (what the app wrote that the line has not carried yet), fixed signal figures.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import fcntl
 import logging
 import os
+import struct
+import termios
 from collections import deque
 from collections.abc import Callable
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from flightapp.clock import Clock
 from flightapp.mavlink.stream import TcpPeer, configure_raw
@@ -30,6 +40,10 @@ log = logging.getLogger(__name__)
 RATE_TICK_S = 0.005  # the emulated line moves bytes in steps of this much time
 TX_BUFFER_BYTES = 2048  # a radio's / UART driver's transmit buffer
 MAX_FRAME_BYTES = 280  # the largest MAVLink 2 frame (255-byte payload, header, CRC, signature)
+RADIO_SYSID, RADIO_COMPID = 51, 68  # SiK's RADIO_SOURCE_SYSTEM '3', RADIO_SOURCE_COMPONENT 'D'
+RADIO_PERIOD_S = 1.0  # SiK sends RADIO_STATUS about once a second
+# the emulated radios' signal figures (SiK units: rssi 0-255, about 1.9 per dB): a good link
+RADIO_RSSI, RADIO_REMRSSI, RADIO_NOISE, RADIO_REMNOISE = 200, 195, 40, 42
 
 
 class TcpServerLink(LinkBase):
@@ -69,7 +83,9 @@ class TcpServerLink(LinkBase):
             self._client = None
 
     def send(self, data: bytes) -> None:
-        if self._client is not None and self._client.write(data):
+        if self._client is None or self.lost_down_now():
+            return
+        if self._client.write(data):
             self.tx_bytes += len(data)
 
     def close(self) -> None:
@@ -98,6 +114,8 @@ class PtySerialLink(LinkBase):
         self._back_at: float | None = None  # vanished until this time (clock)
         self._vanish_request: float | None = None
         self.vanished = 0
+        self.radio_status_sent = 0
+        self._radio = mavlink.MAVLink(None, srcSystem=RADIO_SYSID, srcComponent=RADIO_COMPID)
 
     @property
     def rate_limited(self) -> bool:
@@ -150,8 +168,11 @@ class PtySerialLink(LinkBase):
 
     def send(self, data: bytes) -> None:
         m = self._master
-        if m is None:
+        if m is None or self.lost_down_now():
             return
+        self._to_app(m, data)
+
+    def _to_app(self, m: int, data: bytes) -> None:
         if self.rate_limited:
             if self._tx_bytes_queued + len(data) > TX_BUFFER_BYTES:
                 self.tx_dropped_rate += 1
@@ -172,6 +193,32 @@ class PtySerialLink(LinkBase):
             with contextlib.suppress(OSError):
                 os.write(self._master, data)
 
+    def uplink_waiting(self) -> int:
+        """Bytes the app wrote that the line has not carried yet (the pty's input count)."""
+        if self._master is None:
+            return 0
+        try:
+            buf = fcntl.ioctl(self._master, termios.FIONREAD, b"\0\0\0\0")
+        except OSError:
+            return 0
+        return int(struct.unpack("i", buf)[0])
+
+    def send_radio_status(self) -> None:
+        """One RADIO_STATUS towards the app, as the ground radio injects it: not subject to the
+        air's losses (it is made on the ground side), but to the line's rate and buffer."""
+        m = self._master
+        if m is None:
+            return
+        free = max(0.0, 1.0 - self.uplink_waiting() / TX_BUFFER_BYTES)
+        msg = self._radio.radio_status_encode(
+            RADIO_RSSI, RADIO_REMRSSI, round(100 * free), RADIO_NOISE, RADIO_REMNOISE,
+            self.lost_down & 0xFFFF, 0,
+        )  # fmt: skip
+        frame = bytes(msg.pack(self._radio))
+        self._radio.seq = (self._radio.seq + 1) % 256
+        self.radio_status_sent += 1
+        self._to_app(m, frame)
+
     def vanish(self, seconds: float) -> None:
         """The device disappears for `seconds` (clock time), then comes back (a new pty at the
         same path, as a USB device re-enumerates)."""
@@ -181,9 +228,13 @@ class PtySerialLink(LinkBase):
         """Vanish/return, and the rate emulation's pacing."""
         budget_in = budget_out = 0.0
         last = clock.now()
+        radio_due = last + RADIO_PERIOD_S
         while True:
             now = clock.now()
             elapsed, last = now - last, now
+            if self.config.radio and now >= radio_due:
+                radio_due = max(radio_due + RADIO_PERIOD_S, now)
+                self.send_radio_status()
             if self._vanish_request is not None:
                 self._back_at = now + self._vanish_request
                 self._vanish_request = None

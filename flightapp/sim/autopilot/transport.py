@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import random
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
 from flightapp.clock import Clock
+from flightapp.mavlink.frames import FrameSplitter
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +36,23 @@ class LinkConfig:
     transport: Literal["udp", "tcp", "pty"] = "udp"
     device_path: str = ""
     bytes_per_s: float | None = None  # pty: emulate a line of this capacity (baud / 10)
+    # pty: the line is a SiK radio pair: it injects RADIO_STATUS towards the app at 1 Hz
+    # (stream_transport.PtySerialLink)
+    radio: bool = False
+
+
+@dataclass(slots=True)
+class LineLoss:
+    """A link losing whole frames at random (faults.LoseFrames) until `until` (clock time)."""
+
+    up: float  # probability that a frame towards the autopilot is lost
+    down: float  # ... from the autopilot
+    until: float
+    rng: random.Random
+    now: Callable[[], float]
+
+    def lose(self, probability: float) -> bool:
+        return probability > 0.0 and self.now() < self.until and self.rng.random() < probability
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,6 +95,11 @@ class LinkBase:
         self.send_errors = 0
         self.tx_bytes = 0
         self.rx_bytes = 0
+        # frames the link itself lost (LineLoss): the truth both ends' gap counters are judged by
+        self.lost_up = 0
+        self.lost_down = 0
+        self.loss: LineLoss | None = None
+        self._splitter: FrameSplitter | None = None
         self._setup()
 
     def _setup(self) -> None:
@@ -85,8 +109,38 @@ class LinkBase:
         """A valid MAVLink packet came from addr."""
         self.heard_from = addr
 
+    def set_loss(self, loss: LineLoss | None) -> None:
+        self.loss = loss
+        if loss is not None and self._splitter is None:
+            # kept once made: a frame cut across chunks must not lose its head to a clear
+            self._splitter = FrameSplitter()
+
+    def lost_down_now(self) -> bool:
+        """Whether the frame being sent is lost on the way (counted)."""
+        if self.loss is None or not self.loss.lose(self.loss.down):
+            return False
+        self.lost_down += 1
+        return True
+
+    def _lose_up(self, data: bytes) -> bytes:
+        """`data` without the whole frames the line loses towards the autopilot."""
+        if self._splitter is None:
+            return data
+        if not self.stream:
+            self._splitter = FrameSplitter()  # a datagram holds whole frames: start clean
+        kept = []
+        for chunk, is_frame in self._splitter.feed(data):
+            if is_frame and self.loss is not None and self.loss.lose(self.loss.up):
+                self.lost_up += 1
+            else:
+                kept.append(chunk)
+        return b"".join(kept)
+
     def on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         self.rx_bytes += len(data)
+        data = self._lose_up(data)
+        if not data:
+            return
         try:
             self._rx.put_nowait(Datagram(self.config.name, bytes(data), addr))
         except asyncio.QueueFull:
@@ -123,7 +177,7 @@ class UdpLink(LinkBase):
             self.remote = addr
 
     def send(self, data: bytes) -> None:
-        if self._transport is None or self._transport.is_closing():
+        if self._transport is None or self._transport.is_closing() or self.lost_down_now():
             return
         try:
             self._transport.sendto(data, self.remote)

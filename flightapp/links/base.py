@@ -10,6 +10,7 @@ Delivery guarantees, stated in the names:
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import asdict, dataclass, field, fields
 from enum import Enum
 from typing import Protocol
@@ -17,6 +18,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from flightapp.clock import Clock, wait_for
 from flightapp.flight.setpoints import AttitudeThrustSetpoint
 from flightapp.mavlink.modes import Flavour, ModeIntent, set_mode_params
 
@@ -46,6 +48,37 @@ class LinkSettings:
 
 class LinkError(Exception):
     """The link cannot do what was asked (not connected, refused, timed out); says why."""
+
+
+class LinkFailure:
+    """A link that could not start (its endpoint would not open): the reason, kept for
+    `wait_connected` to raise at once rather than after its timeout."""
+
+    def __init__(self) -> None:
+        self.error: LinkError | None = None
+        self._event = asyncio.Event()
+
+    def fail(self, settings: LinkSettings, reason: str) -> None:
+        self.error = LinkError(f"{settings.vehicle_id}: {settings.url}: {reason}")
+        self._event.set()
+
+    async def wait_for(self, clock: Clock, connected: asyncio.Event, within: float) -> None:
+        """Until `connected` is set (ClockTimeout after `within` s of `clock`), or the link's
+        failure, raised as its LinkError."""
+        if self.error is not None:
+            raise self.error
+        up = asyncio.ensure_future(connected.wait())
+        failed = asyncio.ensure_future(self._event.wait())
+        try:
+            either = asyncio.ensure_future(
+                asyncio.wait({up, failed}, return_when=asyncio.FIRST_COMPLETED)
+            )
+            await wait_for(clock, either, within)
+        finally:
+            up.cancel()
+            failed.cancel()
+        if self.error is not None:
+            raise self.error
 
 
 @dataclass(frozen=True, slots=True)

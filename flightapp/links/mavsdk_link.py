@@ -34,6 +34,7 @@ from flightapp.links.base import (
     FloatArray,
     LinkCounters,
     LinkError,
+    LinkFailure,
     LinkSettings,
     LinkTraffic,
     vision_covariance,
@@ -76,6 +77,7 @@ class MavsdkLink(CommandLongActions):
             settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
         )
         self._connected = asyncio.Event()
+        self._failure = LinkFailure()
         self._direct: Any = None  # mavsdk.plugins.mavlink_direct.MavlinkDirect (sync API)
         self._params: dict[str, asyncio.Future[float]] = {}
         self._tlog_mav: dict[tuple[int, int], Any] = {}
@@ -85,6 +87,7 @@ class MavsdkLink(CommandLongActions):
     # -- lifecycle -------------------------------------------------------------------------
     async def run(self) -> None:
         from mavsdk.asyncio import Configuration, Mavsdk
+        from mavsdk.asyncio.exceptions import MavsdkConnectionError
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 
         self._loop = asyncio.get_running_loop()
@@ -92,7 +95,15 @@ class MavsdkLink(CommandLongActions):
             self.settings.own_system, self.settings.own_component, True
         )
         async with Mavsdk(cfg) as sdk:
-            await sdk.add_any_connection(self.settings.url)
+            try:
+                await sdk.add_any_connection(self.settings.url)
+            except MavsdkConnectionError as exc:
+                # MAVSDK gives its own result code only (SOCKET_ERROR, BIND_ERROR...); the OS's
+                # reason is in MAVSDK's log line ("Bind error: Address already in use")
+                self._failure.fail(
+                    self.settings, f"MAVSDK could not open the connection: {exc} (its log line says why)"
+                )
+                return
             system = None
             while system is None:
                 system = await sdk.first_autopilot(timeout_s=1.0)
@@ -127,7 +138,7 @@ class MavsdkLink(CommandLongActions):
 
     async def wait_connected(self, within: float) -> None:
         try:
-            await wait_for(self._clock, asyncio.ensure_future(self._connected.wait()), within)
+            await self._failure.wait_for(self._clock, self._connected, within)
         except ClockTimeout:
             raise LinkError(
                 f"{self.settings.vehicle_id}: no HEARTBEAT from system {self.settings.target_system} "

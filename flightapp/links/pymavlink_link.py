@@ -33,6 +33,7 @@ from flightapp.links.base import (
     FloatArray,
     LinkCounters,
     LinkError,
+    LinkFailure,
     LinkSettings,
     LinkTraffic,
     RadioStatus,
@@ -117,6 +118,7 @@ class PymavlinkLink(CommandLongActions):
             settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
         )
         self._connected = asyncio.Event()
+        self._failure = LinkFailure()
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._params: dict[str, asyncio.Future[float]] = {}
         self._t0 = clock.now()
@@ -129,7 +131,14 @@ class PymavlinkLink(CommandLongActions):
         await self._ep.open()
 
     async def run(self) -> None:
-        await self.open()
+        try:
+            await self.open()
+        except OSError as exc:
+            # a port held by another process, a host not of this machine: the link cannot be;
+            # wait_connected says so (the flight aborts before anything armed), the TaskGroup
+            # goes on to that safe end instead of tearing down with a traceback
+            self._failure.fail(self.settings, f"cannot open: {exc.strerror or exc}")
+            return
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._ep.maintain(self._clock), name=f"{self.settings.vehicle_id}-ep")
@@ -202,7 +211,7 @@ class PymavlinkLink(CommandLongActions):
 
     async def wait_connected(self, within: float) -> None:
         try:
-            await wait_for(self._clock, asyncio.ensure_future(self._connected.wait()), within)
+            await self._failure.wait_for(self._clock, self._connected, within)
         except ClockTimeout:
             raise LinkError(
                 f"{self.settings.vehicle_id}: no HEARTBEAT from system {self.settings.target_system} "

@@ -160,6 +160,33 @@ class TcpPeer(asyncio.Protocol):
             self.transport.close()
 
 
+async def keep_connected(
+    clock: Clock,
+    owner: TcpOwner,
+    host: str,
+    port: int,
+    connected: Callable[[], bool],
+    lost: asyncio.Event,
+) -> None:
+    """A TCP client's life (the app's tcpout, the mock autopilot connecting out to a tcpin app):
+    connect, wait until the connection is `lost` (set by the owner's _detach, cleared by its
+    _attach), connect again; a failed connect retries with a doubling backoff on `clock`
+    (TCP_BACKOFF_S), reset once connected. Runs until cancelled."""
+    loop = asyncio.get_running_loop()
+    backoff = TCP_BACKOFF_S[0]
+    while True:
+        if not connected():
+            try:
+                await loop.create_connection(lambda: TcpPeer(owner), host, port)
+                backoff = TCP_BACKOFF_S[0]
+            except OSError as exc:
+                log.debug("tcp %s:%d: connect failed (%s); retry in %.1f s", host, port, exc, backoff)
+                await clock.sleep(backoff)
+                backoff = min(2 * backoff, TCP_BACKOFF_S[1])
+                continue
+        await lost.wait()
+
+
 class TcpEndpoint(_StreamEndpoint):
     """tcpout: a client that reconnects with backoff; tcpin: a server whose newest client wins."""
 
@@ -223,21 +250,9 @@ class TcpEndpoint(_StreamEndpoint):
         if self.url.mode == "in":
             await asyncio.Event().wait()  # the server accepts on its own; runs until cancelled
             return
-        loop = asyncio.get_running_loop()
-        backoff = TCP_BACKOFF_S[0]
-        while True:
-            if self._proto is None:
-                try:
-                    await loop.create_connection(
-                        lambda: TcpPeer(self), self.url.host, self.url.port
-                    )
-                    backoff = TCP_BACKOFF_S[0]
-                except OSError as exc:
-                    log.debug("%s: connect failed (%s); retry in %.1f s", self, exc, backoff)
-                    await clock.sleep(backoff)
-                    backoff = min(2 * backoff, TCP_BACKOFF_S[1])
-                    continue
-            await self._lost.wait()
+        await keep_connected(
+            clock, self, self.url.host, self.url.port, lambda: self._proto is not None, self._lost
+        )
 
     def close(self) -> None:
         if self._proto is not None:

@@ -23,7 +23,7 @@ from flightapp.links.base import Backend, LinkSettings, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter, TlogWriter
 from flightapp.mavlink.modes import Flavour
 from flightapp.mavlink.udp import free_udp_port
-from flightapp.mavlink.url import TcpUrl, UdpUrl, parse_udp_url, parse_url
+from flightapp.mavlink.url import UdpUrl, parse_udp_url
 from flightapp.mocap.adapters import MocapSource
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
 from flightapp.runtime.events import FlightSummary
@@ -140,19 +140,8 @@ def launch_issues(
         try:
             url = parse_udp_url(v.link.url)
         except ValueError:
-            # tcp / serial: no UDP port to check; with --sim the SITL serves tcpout (as a TCP
-            # server) and serial (a pty pair), not tcpin (docs/links.md)
-            parsed = parse_url(v.link.url)
-            if sim and isinstance(parsed, TcpUrl) and parsed.mode == "in":
-                issues.append(
-                    ConfigIssue(
-                        file,
-                        at,
-                        f"--sim: {v.link.url!r} listens for the autopilot, and the SITL autopilot "
-                        "serves TCP as a server (as ArduPilot SITL on 5760): write "
-                        "tcpout://127.0.0.1:PORT, or fly it against a real autopilot",
-                    )
-                )
+            # tcp / serial: no UDP port to check; with --sim the SITL serves each of them
+            # (flightapp.sim.autopilot.serving; docs/links.md)
             continue
         if sim and not auto_ports:  # the link listens on loopback at the URL's port
             listens.append((i, UdpUrl("in", "127.0.0.1", url.port)))

@@ -91,7 +91,6 @@ def test_a_free_port_passes_the_probe_and_is_released() -> None:
     [
         (0, "udpin://0.0.0.0:14550", "ground-station port"),
         (1, "udpin://127.0.0.1:5005", "mocap receiver"),
-        (0, "tcpin://127.0.0.1:5760", "serves TCP as a server"),
     ],
 )
 def test_with_sim_the_worlds_ports_do_not_clash(

@@ -73,6 +73,37 @@ async def test_tcp_client_retries_until_the_server_is_up() -> None:
         task.cancel()
 
 
+async def test_tcpin_the_mock_connects_out_retries_and_comes_back_when_dropped() -> None:
+    """The app listens (tcpin); the mock connects out as a companion would: before the app
+    listens it retries with backoff, and when the connection drops it connects again."""
+    from flightapp.mavlink.stream import free_tcp_port
+    from flightapp.sim.autopilot.stream_transport import TcpClientLink
+
+    port = free_tcp_port()
+    clock = WallClock()
+    cfg = AutopilotConfig(
+        "px4", links=[LinkConfig("api", 0, remote_port=port, transport="tcp_client")]
+    )
+    async with MockAutopilot(cfg, FreeVehicle(), clock) as ap:
+        out = ap.endpoint.links["api"].link
+        assert isinstance(out, TcpClientLink)
+        await asyncio.sleep(0.5)  # refused: nobody listens yet (0.1 + 0.2 s of backoff)
+        assert out.connects == 0
+        link = PymavlinkLink(_settings(f"tcpin://127.0.0.1:{port}"), clock)
+        async with asyncio.TaskGroup() as tg:
+            task = tg.create_task(link.run())
+            await _exercise(ap, link)
+            assert out.connects == 1
+            out.drop_connection()
+            await asyncio.sleep(0.3)
+            assert out.disconnects == 1
+            await asyncio.sleep(0.5)  # its next attempt, after 0.1 s, is accepted
+            assert out.connects == 2
+            assert link.endpoint_stats().connects == 2
+            await _exercise(ap, link)
+            task.cancel()
+
+
 async def test_serial_link_through_a_pty_and_back_after_it_vanishes(tmp_path: Path) -> None:
     clock = WallClock()
     dev = tmp_path / "ttyMOCK0"

@@ -20,6 +20,10 @@ TRANSPORTS = [
     "plan.steps[0].goto.duration=5.0",
 ]
 
+# vehicle 0 listening on TCP (tcpin): the SITL autopilot connects out to the app, as a companion
+# computer or mavlink-router does towards a ground station
+TCPIN = ["vehicles[0].link.url=tcpin://0.0.0.0:5760", "plan.steps[0].goto.duration=5.0"]
+
 
 def _assert_hovered_and_landed(s) -> None:  # type: ignore[no-untyped-def]
     assert s.completed, s.abort_reason
@@ -54,10 +58,13 @@ def test_pymavlink_hovers_through_tcp_and_serial(tmp_path: Path) -> None:
 
 @pytest.mark.realtime
 @pytest.mark.timeout(200)
-def test_mavsdk_hovers_through_tcp_and_serial(tmp_path: Path) -> None:
+@pytest.mark.parametrize("transports", [TRANSPORTS, TCPIN], ids=["tcpout-serial", "tcpin"])
+def test_mavsdk_hovers_through_tcp_and_serial(transports: list[str], tmp_path: Path) -> None:
     over = ["vehicles[0].link.backend=mavsdk", "vehicles[1].link.backend=mavsdk"]
-    s = fly_sitl("hover.yaml", tmp_path, [*over, *TRANSPORTS], speed=1.0)
+    s = fly_sitl("hover.yaml", tmp_path, [*over, *transports], speed=1.0)
     _assert_hovered_and_landed(s)
+    scheme = transports[0].split("=")[1].split("://")[0]  # tcpout or tcpin
+    assert s.links[0].url.startswith(f"{scheme}://127.0.0.1:")
 
 
 @pytest.mark.timeout(300)
@@ -81,3 +88,17 @@ def test_a_57600_baud_line_flies_the_rate_that_fits(tmp_path: Path) -> None:
     # a frame or two may meet a full queue (a vision frame behind a setpoint); never a pile-up
     assert serial.tx_dropped_queue is not None
     assert serial.tx_dropped_queue <= 0.01 * serial.tx_setpoints
+
+
+@pytest.mark.timeout(300)
+def test_pymavlink_hovers_with_the_app_listening_on_tcp(tmp_path: Path) -> None:
+    over = ["vehicles[0].link.backend=pymavlink", "vehicles[1].link.backend=pymavlink"]
+    s = fly_sitl("hover.yaml", tmp_path, [*over, *TCPIN], speed=math.inf)
+    _assert_hovered_and_landed(s)
+    tcp = s.links[0]
+    assert tcp.url.startswith("tcpin://127.0.0.1:")  # loopback, on a port the OS chose
+    assert tcp.url != "tcpin://127.0.0.1:5760"
+    assert tcp.connects == 1
+    assert tcp.disconnects == 0
+    assert tcp.rx_lost == 0
+    assert tcp.tx_dropped_queue == 0

@@ -4,11 +4,13 @@ URL the app then connects with (so `flightapp fly --sim` flies through TCP or a 
 - udpin/udpout: the mock sends to the app's UDP port (PX4 SITL's layout), as before;
 - tcpout://HOST:PORT: the mock is the TCP server (as ArduPilot SITL on 5760 or mavlink-router),
   on PORT, or on a free port with auto_ports; the app connects to 127.0.0.1;
+- tcpin://HOST:PORT: the app listens on 127.0.0.1:PORT (a free port with auto_ports) and the mock
+  connects out to it, reconnecting with backoff (a companion computer, mavlink-router's
+  TcpEndpoint towards a ground station);
 - serial://DEVICE:BAUD: the mock opens a pty pair and publishes its far end as a symlink
   PREFIX.tty-VEHICLE (beside the flight's log; the mission's DEVICE is real hardware: never
   touched; the mock removes the symlink when it stops); the line carries BAUD / 10
   bytes per second (or the link's capacity_bytes_per_s), emulated, so saturation is visible.
-A mission listening on TCP (tcpin) would need the autopilot to connect out: not served (yet).
 A serial vehicle named in `sim.radios` gets a line that acts as a SiK radio pair (RADIO_STATUS).
 """
 
@@ -45,12 +47,12 @@ def serve_api_link(
             f"vehicle {vehicle_id}: sim.radios: {url} is not a serial link (a SiK radio is one)"
         )
     if isinstance(parsed, TcpUrl):
-        if parsed.mode == "in":
-            raise ValueError(
-                f"vehicle {vehicle_id}: {url}: the SITL autopilot serves TCP as a server (as "
-                "ArduPilot SITL does on 5760); write tcpout://127.0.0.1:PORT for --sim"
-            )
         port = free_tcp_port() if auto_ports else parsed.port
+        if parsed.mode == "in":  # the app listens on loopback; the mock connects out to it
+            return ServedLink(
+                LinkConfig("api", 0, remote_port=port, transport="tcp_client"),
+                f"tcpin://127.0.0.1:{port}",
+            )
         return ServedLink(
             LinkConfig("api", port, transport="tcp"), f"tcpout://127.0.0.1:{port}"
         )

@@ -1,6 +1,7 @@
 """Stream transports of a mock autopilot, behind UdpLink's small interface (open, send, heard,
-close, local_port, run): a TCP server (as ArduPilot SITL serves 5760, or mavlink-router) and a
-serial line on a pseudo-terminal pair (as a USB cable or a telemetry radio).
+close, local_port, run): a TCP server (as ArduPilot SITL serves 5760, or mavlink-router), a TCP
+client connecting out to a listening app (a companion computer), and a serial line on a
+pseudo-terminal pair (as a USB cable or a telemetry radio).
 
 The pty's far end is published as a symlink at `LinkConfig.device_path` (the app's
 serial://DEVICE), so that the device can vanish and come back like a USB device re-enumerating:
@@ -32,7 +33,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from flightapp.clock import Clock
-from flightapp.mavlink.stream import TcpPeer, configure_raw
+from flightapp.mavlink.stream import TcpPeer, configure_raw, keep_connected
 from flightapp.sim.autopilot.transport import Datagram, LinkBase, LinkConfig, UdpLink
 
 log = logging.getLogger(__name__)
@@ -95,6 +96,68 @@ class TcpServerLink(LinkBase):
         if self._server is not None:
             self._server.close()
             self._server = None
+
+
+class TcpClientLink(LinkBase):
+    """Connects out to remote_host:remote_port (the app listening with tcpin), as a companion
+    computer or mavlink-router does towards a ground station; reconnects with backoff on the
+    clock (flightapp.mavlink.stream.keep_connected) when the connection drops or is refused."""
+
+    stream = True
+
+    def _setup(self) -> None:
+        self._peer: TcpPeer | None = None
+        self._lost = asyncio.Event()
+        self.connects = 0
+        self.disconnects = 0
+
+    async def open(self) -> None:
+        """Nothing to open: run() connects (the app may not listen yet)."""
+
+    @property
+    def local_port(self) -> int:
+        p = self._peer
+        if p is None or p.transport is None:
+            raise RuntimeError(f"link {self.config.name}: not connected")
+        return int(p.transport.get_extra_info("sockname")[1])
+
+    def _tcp_data(self, data: bytes, peer: tuple[str, int]) -> None:
+        self.on_datagram(data, peer)
+
+    def _attach(self, proto: TcpPeer) -> None:
+        self._peer = proto
+        self.connects += 1
+        self._lost.clear()
+        log.info("link %s: connected to %s:%d", self.config.name, *proto.peer)
+
+    def _detach(self, proto: TcpPeer, why: str) -> None:
+        if proto is self._peer:
+            self._peer = None
+            self.disconnects += 1
+            self._lost.set()
+            log.info("link %s: connection lost (%s)", self.config.name, why)
+
+    def send(self, data: bytes) -> None:
+        if self._peer is None or self.lost_down_now():
+            return
+        if self._peer.write(data):
+            self.tx_bytes += len(data)
+
+    def drop_connection(self) -> None:
+        """Close the connection now (tests: the network drops it); run() connects again."""
+        if self._peer is not None:
+            self._peer.close()
+
+    async def run(self, clock: Clock) -> None:
+        cfg = self.config
+        await keep_connected(
+            clock, self, cfg.remote_host, cfg.remote_port, lambda: self._peer is not None, self._lost
+        )
+
+    def close(self) -> None:
+        if self._peer is not None:
+            self._peer.close()
+        self._peer = None
 
 
 # --------------------------------------------------------------------------------------- serial
@@ -287,7 +350,7 @@ class PtySerialLink(LinkBase):
         self._destroy()
 
 
-AnyLink = UdpLink | TcpServerLink | PtySerialLink
+AnyLink = UdpLink | TcpServerLink | TcpClientLink | PtySerialLink
 
 
 def make_transport(
@@ -298,6 +361,8 @@ def make_transport(
     """The link of `cfg.transport`, feeding the endpoint's bounded receive queue."""
     if cfg.transport == "tcp":
         return TcpServerLink(cfg, rx_queue, on_queue_full)
+    if cfg.transport == "tcp_client":
+        return TcpClientLink(cfg, rx_queue, on_queue_full)
     if cfg.transport == "pty":
         return PtySerialLink(cfg, rx_queue, on_queue_full)
     return UdpLink(cfg, rx_queue, on_queue_full)

@@ -32,8 +32,10 @@ class LinkConfig:
     follow_sender: bool = True  # reply to the address we last heard valid MAVLink from
     telemetry: bool = True  # stream telemetry on this link (False: only replies, e.g. vision in)
     # udp (default); tcp: a server on bind_host:local_port (stream_transport.TcpServerLink);
+    # tcp_client: connects out to remote_host:remote_port and reconnects (a companion or
+    # mavlink-router towards a listening ground station; stream_transport.TcpClientLink);
     # pty: a serial line whose far end is the symlink device_path (stream_transport.PtySerialLink)
-    transport: Literal["udp", "tcp", "pty"] = "udp"
+    transport: Literal["udp", "tcp", "tcp_client", "pty"] = "udp"
     device_path: str = ""
     bytes_per_s: float | None = None  # pty: emulate a line of this capacity (baud / 10)
     # pty: the line is a SiK radio pair: it injects RADIO_STATUS towards the app at 1 Hz

@@ -34,6 +34,18 @@ def test_serial_becomes_a_pty_beside_the_log_at_the_lines_rate() -> None:
     assert radio.config.bytes_per_s == 3000.0  # the configured capacity, not the baud rate's
 
 
-def test_tcpin_is_refused_with_the_vehicle_and_why() -> None:
-    with pytest.raises(ValueError, match=r"vehicle astec: tcpin://0\.0\.0\.0:5760: .*tcpout"):
-        serve_api_link("tcpin://0.0.0.0:5760", "astec", 0, Path("/tmp/x"), auto_ports=True)
+def test_tcpin_the_app_listens_and_the_mock_connects_out() -> None:
+    fixed = serve_api_link("tcpin://0.0.0.0:5760", "astec", 0, Path("/tmp/x"), auto_ports=False)
+    assert fixed.config.transport == "tcp_client"
+    assert (fixed.config.remote_host, fixed.config.remote_port) == ("127.0.0.1", 5760)
+    assert fixed.app_url == "tcpin://127.0.0.1:5760"  # loopback: the world is on this machine
+    auto = serve_api_link("tcpin://0.0.0.0:5760", "astec", 0, Path("/tmp/x"), auto_ports=True)
+    assert auto.config.remote_port not in (0, 5760)
+    assert auto.app_url == f"tcpin://127.0.0.1:{auto.config.remote_port}"
+
+
+def test_a_radio_is_a_serial_line_only() -> None:
+    radio = serve_api_link("serial:///dev/ttyUSB0:57600", "tarot", 0, Path("/l"), True, radio=True)
+    assert radio.config.radio
+    with pytest.raises(ValueError, match=r"vehicle astec: sim\.radios: tcpin://.*not a serial"):
+        serve_api_link("tcpin://0.0.0.0:5760", "astec", 0, Path("/tmp/x"), True, radio=True)

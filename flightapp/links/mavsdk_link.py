@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -44,10 +45,21 @@ from flightapp.links.status import StatusTracker
 from flightapp.log.flightlog import TlogWriter
 from flightapp.mavlink.budget import TELEMETRY_RATES_HZ
 from flightapp.mavlink.modes import decode_param_value
+from flightapp.mavlink.stream import SERIAL_RETRY_S
+from flightapp.mavlink.url import SerialUrl, parse_url
 
 log = logging.getLogger(__name__)
 
 VISION_COVARIANCE = vision_covariance()
+def _device_identity(path: str) -> tuple[int, int] | None:
+    """Which device is at `path` now (the symlink's own inode: udev and the SITL make a new one
+    when the device returns; the node's device number), None when there is none."""
+    try:
+        return os.lstat(path).st_ino, os.stat(path).st_rdev
+    except OSError:
+        return None
+
+
 _MavlinkMessage: Any = None  # mavsdk.plugins.mavlink_direct.MavlinkMessage, on first use
 
 
@@ -78,6 +90,9 @@ class MavsdkLink(CommandLongActions):
         )
         self._connected = asyncio.Event()
         self._failure = LinkFailure()
+        self.serial_reopens = 0  # a vanished serial device reopened (see _keep_serial)
+        self.serial_reopens_lost = 0  # ... found gone (its connection removed)
+        self._heartbeat_request: asyncio.Task[CommandResult] | None = None
         self._direct: Any = None  # mavsdk.plugins.mavlink_direct.MavlinkDirect (sync API)
         self._params: dict[str, asyncio.Future[float]] = {}
         self._tlog_mav: dict[tuple[int, int], Any] = {}
@@ -96,7 +111,7 @@ class MavsdkLink(CommandLongActions):
         )
         async with Mavsdk(cfg) as sdk:
             try:
-                await sdk.add_any_connection(self.settings.url)
+                handle = await sdk.add_any_connection(self.settings.url)
             except MavsdkConnectionError as exc:
                 # MAVSDK gives its own result code only (SOCKET_ERROR, BIND_ERROR...); the OS's
                 # reason is in MAVSDK's log line ("Bind error: Address already in use")
@@ -109,26 +124,72 @@ class MavsdkLink(CommandLongActions):
                 system = await sdk.first_autopilot(timeout_s=1.0)
             direct = MavlinkDirectAsync(system)
             self._direct = direct._plugin
-            handle = self._direct.subscribe_message("", self._from_mavsdk_thread)
+            subscription = self._direct.subscribe_message("", self._from_mavsdk_thread)
+            url = parse_url(self.settings.url)
             try:
-                while True:
-                    if not self._tracker.refresh(self._clock.now()):
-                        self._connected.clear()
-                    await self._clock.sleep(0.2)
+                async with asyncio.TaskGroup() as tg:
+                    if isinstance(url, SerialUrl):
+                        tg.create_task(self._keep_serial(sdk, handle, url.device))
+                    while True:
+                        if not self._tracker.refresh(self._clock.now()):
+                            self._connected.clear()
+                        await self._clock.sleep(0.2)
             finally:
-                self._direct.unsubscribe_message(handle)
+                self._direct.unsubscribe_message(subscription)
                 self._direct = None
+
+    async def _keep_serial(self, sdk: Any, handle: Any, device: str) -> None:
+        """MAVSDK does not reopen a serial device that vanished and came back (USB
+        re-enumeration, a radio unplugged; MAVSDK issue 1860): its connection keeps the dead
+        descriptor. So watch the device path (every SERIAL_RETRY_S of the clock, as the pymavlink
+        endpoint retries): gone or replaced (another device node, a new symlink), remove the
+        connection (MAVSDK's public remove_connection) and add it again once the device is
+        there; then ask for a HEARTBEAT at once, as the pymavlink link does on each reconnection."""
+        from mavsdk.asyncio.exceptions import MavsdkConnectionError
+
+        opened = _device_identity(device)
+        while True:
+            await self._clock.sleep(SERIAL_RETRY_S)
+            now = _device_identity(device)
+            if now is not None and now == opened:
+                continue
+            if handle is not None:
+                log.warning("%s: serial device %s gone; reopening", self.settings.vehicle_id, device)
+                await sdk.remove_connection(handle)
+                handle = None
+                self.serial_reopens_lost += 1
+            opened = None
+            if now is None:
+                continue
+            try:
+                handle = await sdk.add_any_connection(self.settings.url)
+            except MavsdkConnectionError as exc:
+                log.debug("%s: reopen failed (%s)", self.settings.vehicle_id, exc)
+                continue
+            opened = now
+            self.serial_reopens += 1
+            log.info("%s: serial device %s reopened", self.settings.vehicle_id, device)
+            # kept: a task nobody holds may be collected before it ran
+            self._heartbeat_request = asyncio.get_running_loop().create_task(
+                self.command(
+                    mavlink.MAV_CMD_REQUEST_MESSAGE, float(mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+                )
+            )
 
     async def close(self) -> None:
         if self._tlog is not None:
             self._tlog.flush()
 
     def traffic(self) -> LinkTraffic:
-        """MAVSDK owns the transport: only what passed through flightapp is known."""
+        """MAVSDK owns the transport: only what passed through flightapp is known (on a serial
+        device, the (re)connections: flightapp reopens it, _keep_serial)."""
         c = self.counters
+        serial = isinstance(parse_url(self.settings.url), SerialUrl)
+        connects = 1 + self.serial_reopens if serial else None
+        disconnects = self.serial_reopens_lost if serial else None
         return LinkTraffic(
             self.settings.vehicle_id, self.settings.url, c.rx_packets, c.rx_bad, None,
-            c.tx_setpoints, None, None, None, None, None, None,
+            c.tx_setpoints, None, None, None, None, connects, disconnects,
         )  # fmt: skip
 
     def status(self) -> AutopilotStatus:

@@ -11,7 +11,7 @@ Delivery guarantees, stated in the names:
 from __future__ import annotations
 
 import asyncio
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from enum import Enum
 from typing import Protocol
 
@@ -142,6 +142,14 @@ class RadioStatus:
     remnoise: int
     rxerrors: int  # the local radio's receive errors (wraps at 65536)
     fixed: int  # packets its error correction repaired
+
+
+def radio_now(radio: tuple[float, RadioStatus] | None, now: float) -> RadioStatus | None:
+    """A link's newest radio report (received at the clock's time, the report) with its age now."""
+    if radio is None:
+        return None
+    t, r = radio
+    return replace(r, age_s=round(now - t, 4))
 
 
 @dataclass(frozen=True, slots=True)

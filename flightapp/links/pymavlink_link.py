@@ -37,6 +37,7 @@ from flightapp.links.base import (
     LinkSettings,
     LinkTraffic,
     RadioStatus,
+    radio_now,
     vision_covariance,
 )
 from flightapp.links.status import StatusTracker
@@ -180,14 +181,8 @@ class PymavlinkLink(CommandLongActions):
         return LinkTraffic(
             self.settings.vehicle_id, self.settings.url, c.rx_packets, c.rx_bad, c.rx_lost,
             c.tx_setpoints, e.tx_bytes, e.rx_bytes, e.tx_dropped_queue, self._ep.queue_bytes,
-            e.connects, e.disconnects, self._radio_now(),
+            e.connects, e.disconnects, radio_now(self._radio, self._clock.now()),
         )  # fmt: skip
-
-    def _radio_now(self) -> RadioStatus | None:
-        if self._radio is None:
-            return None
-        t, r = self._radio
-        return replace(r, age_s=round(self._clock.now() - t, 4))
 
     def endpoint_stats(self) -> EndpointStats:
         """Bytes each way, frames dropped at a full queue, (re)connections."""

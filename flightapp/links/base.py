@@ -10,13 +10,15 @@ Delivery guarantees, stated in the names:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+import asyncio
+from dataclasses import asdict, dataclass, field, fields, replace
 from enum import Enum
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from flightapp.clock import Clock, wait_for
 from flightapp.flight.setpoints import AttitudeThrustSetpoint
 from flightapp.mavlink.modes import Flavour, ModeIntent, set_mode_params
 
@@ -46,6 +48,37 @@ class LinkSettings:
 
 class LinkError(Exception):
     """The link cannot do what was asked (not connected, refused, timed out); says why."""
+
+
+class LinkFailure:
+    """A link that could not start (its endpoint would not open): the reason, kept for
+    `wait_connected` to raise at once rather than after its timeout."""
+
+    def __init__(self) -> None:
+        self.error: LinkError | None = None
+        self._event = asyncio.Event()
+
+    def fail(self, settings: LinkSettings, reason: str) -> None:
+        self.error = LinkError(f"{settings.vehicle_id}: {settings.url}: {reason}")
+        self._event.set()
+
+    async def wait_for(self, clock: Clock, connected: asyncio.Event, within: float) -> None:
+        """Until `connected` is set (ClockTimeout after `within` s of `clock`), or the link's
+        failure, raised as its LinkError."""
+        if self.error is not None:
+            raise self.error
+        up = asyncio.ensure_future(connected.wait())
+        failed = asyncio.ensure_future(self._event.wait())
+        try:
+            either = asyncio.ensure_future(
+                asyncio.wait({up, failed}, return_when=asyncio.FIRST_COMPLETED)
+            )
+            await wait_for(clock, either, within)
+        finally:
+            up.cancel()
+            failed.cancel()
+        if self.error is not None:
+            raise self.error
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,6 +129,30 @@ class LinkCounters:
 
 
 @dataclass(frozen=True, slots=True)
+class RadioStatus:
+    """The newest RADIO_STATUS a telemetry radio injected on the link (a SiK radio: system 51,
+    component 68): its own view of the air link, the only report of the uplink's state that a
+    real system gives (PX4 and ArduPilot leave SYS_STATUS's drop_rate_comm / errors_comm at 0)."""
+
+    age_s: float  # how long ago it arrived, when the traffic was read [s]
+    rssi: int  # local signal strength (SiK units, 0-255)
+    remrssi: int  # the remote radio's
+    txbuf: int  # free share of the radio's transmit buffer [%]: what waits to go up the air
+    noise: int
+    remnoise: int
+    rxerrors: int  # the local radio's receive errors (wraps at 65536)
+    fixed: int  # packets its error correction repaired
+
+
+def radio_now(radio: tuple[float, RadioStatus] | None, now: float) -> RadioStatus | None:
+    """A link's newest radio report (received at the clock's time, the report) with its age now."""
+    if radio is None:
+        return None
+    t, r = radio
+    return replace(r, age_s=round(now - t, 4))
+
+
+@dataclass(frozen=True, slots=True)
 class LinkTraffic:
     """What a link carried, for the summary: throughput, losses both ways, queueing. None: the
     backend does not know (MAVSDK owns its transport)."""
@@ -112,9 +169,12 @@ class LinkTraffic:
     queue_bytes: int | None  # waiting to be sent when asked
     connects: int | None  # (re)connections of a stream (TCP, serial)
     disconnects: int | None
+    radio: RadioStatus | None = None  # None: no radio on the link reported itself
 
     def as_json(self) -> dict[str, object]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["radio"] = None if self.radio is None else asdict(self.radio)
+        return out
 
 
 class VehicleLink(Protocol):

@@ -33,8 +33,11 @@ from flightapp.links.base import (
     FloatArray,
     LinkCounters,
     LinkError,
+    LinkFailure,
     LinkSettings,
     LinkTraffic,
+    RadioStatus,
+    radio_now,
     vision_covariance,
 )
 from flightapp.links.status import StatusTracker
@@ -100,17 +103,23 @@ class PymavlinkLink(CommandLongActions):
             sg.sign_outgoing = True
             sg.link_id = 0
             sg.timestamp = signing_timestamp(unix_time())
-            sg.allow_unsigned_callback = None
+            # a radio cannot sign what it injects (RADIO_STATUS); everything else must be signed
+            sg.allow_unsigned_callback = lambda _mav, msg_id: (
+                msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
+            )
             self._mav.check_signature = functools.partial(check_signature_first, self._mav)
         self._ep = make_endpoint(parse_url(settings.url), self._on_datagram)
         self._parse = parse_stream if self._ep.stream else parse_datagram
         self._ep.on_up = self._reconnected
         self._rx_seq: int | None = None  # the autopilot's last sequence number (gaps: losses)
+        # the newest RADIO_STATUS a radio injected, and when (the clock) [s]
+        self._radio: tuple[float, RadioStatus] | None = None
         self._drop_ema = 0.0  # share of recent setpoints dropped at the queue bound (~20 frames)
         self._tracker = StatusTracker(
             settings.vehicle_id, settings.flavour, settings.heartbeat_timeout
         )
         self._connected = asyncio.Event()
+        self._failure = LinkFailure()
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._params: dict[str, asyncio.Future[float]] = {}
         self._t0 = clock.now()
@@ -123,7 +132,14 @@ class PymavlinkLink(CommandLongActions):
         await self._ep.open()
 
     async def run(self) -> None:
-        await self.open()
+        try:
+            await self.open()
+        except OSError as exc:
+            # a port held by another process, a host not of this machine: the link cannot be;
+            # wait_connected says so (the flight aborts before anything armed), the TaskGroup
+            # goes on to that safe end instead of tearing down with a traceback
+            self._failure.fail(self.settings, f"cannot open: {exc.strerror or exc}")
+            return
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._ep.maintain(self._clock), name=f"{self.settings.vehicle_id}-ep")
@@ -165,7 +181,7 @@ class PymavlinkLink(CommandLongActions):
         return LinkTraffic(
             self.settings.vehicle_id, self.settings.url, c.rx_packets, c.rx_bad, c.rx_lost,
             c.tx_setpoints, e.tx_bytes, e.rx_bytes, e.tx_dropped_queue, self._ep.queue_bytes,
-            e.connects, e.disconnects,
+            e.connects, e.disconnects, radio_now(self._radio, self._clock.now()),
         )  # fmt: skip
 
     def endpoint_stats(self) -> EndpointStats:
@@ -190,7 +206,7 @@ class PymavlinkLink(CommandLongActions):
 
     async def wait_connected(self, within: float) -> None:
         try:
-            await wait_for(self._clock, asyncio.ensure_future(self._connected.wait()), within)
+            await self._failure.wait_for(self._clock, self._connected, within)
         except ClockTimeout:
             raise LinkError(
                 f"{self.settings.vehicle_id}: no HEARTBEAT from system {self.settings.target_system} "
@@ -213,6 +229,15 @@ class PymavlinkLink(CommandLongActions):
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             self.counters.rx_bad += 1
+            return
+        if mtype == "RADIO_STATUS":
+            # a radio's own report (SiK: system 51, component 68), not the autopilot's: not in its
+            # sequence; taken unsigned with signing on, as ArduPilot takes it (the figures steer
+            # nothing, they are recorded)
+            self._radio = self._clock.now(), RadioStatus(
+                0.0, int(msg.rssi), int(msg.remrssi), int(msg.txbuf),
+                int(msg.noise), int(msg.remnoise), int(msg.rxerrors), int(msg.fixed),
+            )  # fmt: skip
             return
         if self.settings.signing_key is not None and not getattr(msg, "_signed", False):
             self.counters.rx_bad += 1

@@ -107,6 +107,12 @@ class RuntimeOptions:
     )
     foxglove: FoxgloveSink | None = None  # the live server (viz.foxglove_live), started by the CLI
     foxglove_rate_hz: float = 20.0  # the 3D channels' rate, in the log and live [Hz of log time]
+    # the log's batches in a worker thread (real time: the loop goes on meanwhile); False on
+    # lockstep time (launch sets it), where the thread's completion would wake the loop at a
+    # wall-clock moment: asyncio then runs timers within its 1 ns resolution of that moment
+    # early, and two runs of one flight differed in the last bits of the frames' times, then
+    # more (measured: identical estimator inputs over 3 runs without the thread, not with it)
+    log_in_thread: bool = True
 
 
 class FlightRuntime:
@@ -445,6 +451,9 @@ class FlightRuntime:
             batch: list[tuple[str, float, Any]] = []
             while not q.empty() and len(batch) < 5000:
                 batch.append(q.get_nowait())
+            if not self.opt.log_in_thread:
+                self._write_batch(batch)  # virtual time stands still meanwhile
+                continue
             # shielded: a cancellation must not abandon a batch half written in its thread
             self._write_in_flight = asyncio.ensure_future(
                 asyncio.to_thread(self._write_batch, batch)
@@ -487,7 +496,10 @@ class FlightRuntime:
         self.record("/summary", summary_record(self._summary()))
         while not self._log_q.empty():
             batch.append(self._log_q.get_nowait())
-        await asyncio.to_thread(self._write_batch, batch)
+        if self.opt.log_in_thread:
+            await asyncio.to_thread(self._write_batch, batch)
+        else:
+            self._write_batch(batch)
 
     # -- observers ---------------------------------------------------------------------------
     def safety_state(self) -> tuple[str, str]:

@@ -328,6 +328,8 @@ async def fly(
         from flightapp.runtime.ipc import default_socket_path
 
         rt_opts = replace(rt_opts, control_socket=default_socket_path(mission.name))
+    if opts.sim and speed != 1.0:  # lockstep: repeatable only without the log's thread (app.py)
+        rt_opts = replace(rt_opts, log_in_thread=False)
     runtime = FlightRuntime(
         mission, clock, links, receiver, flight_log, rt_opts, inbox, opts.timing, opts.probe
     )

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import pytest
 
-from flightapp.campaign.flights import PARAM
 from flightapp.campaign.results import Row, read_rows, write_rows
 from flightapp.campaign.runner import LocalPool, RunResult, run_campaign
 from flightapp.campaign.spec import load_campaign
@@ -25,28 +24,13 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 SMALL = HERE / "hover_small.yaml"
 HOST = ("wall_s",)  # depends on the host, not on the sample
-# Measured (docs/campaigns.md): two flights of one sample have the same drawn values (exactly), the
-# same outcome, mode, abort reason and truth; their measured numbers are close, not bit-equal.
-# Without a fault, 4e-9 relative apart in bar RMS; with a 50-200 ms mocap drop of the bar, 0.5 %:
-# which frames the drop hides depends on when, in lockstep time, each datagram is read, and that
-# moved by a cycle between runs on a loaded host. The flight's end moved by up to 30 ms.
-REL = 0.02
-END_S = 0.1  # flight_s [s]
+# Lockstep flights repeat bit for bit (docs/campaigns.md): two flights of one sample give the same
+# row, every column but the host's wall time
 
 
 def same_outcome(a: Row, b: Row) -> None:
     assert set(a) == set(b)
-    diff = {}
-    for k in a:
-        x, y = a[k], b[k]
-        if k in HOST or x == y:
-            continue
-        measured = isinstance(x, float) and isinstance(y, float) and not k.startswith(PARAM)
-        if measured:
-            tol = END_S if k == "flight_s" else REL * max(abs(x), abs(y))  # type: ignore[arg-type]
-            if abs(x - y) <= tol:  # type: ignore[operator]
-                continue
-        diff[k] = (x, y)
+    diff = {k: (a[k], b[k]) for k in a if k not in HOST and a[k] != b[k]}
     assert not diff
 
 
@@ -68,7 +52,7 @@ def test_resume_flies_only_what_is_missing_and_repeats_the_outcomes(tmp_path: Pa
             assert v >= 0.0, (col, v)
         assert r["p:m_hat"] != rows[0]["p:m_hat"] or r is rows[0]
     # a file holding sample 0 only: the rerun flies sample 1 alone (one worker), into a CSV, and
-    # gets the first run's row (to REL)
+    # gets the first run's row again
     second = tmp_path / "b.csv"
     write_rows(second, [rows[0]])
     assert run_campaign(c, second, LocalPool(1), 1, samples=2) == RunResult(1, 1, 2, False)

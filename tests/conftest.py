@@ -25,13 +25,20 @@ def pytest_configure(config: pytest.Config) -> None:
     config.stash[_RUNTIME_DIR_KEY] = d
     os.environ["XDG_RUNTIME_DIR"] = d
     # --auto-ports hands out a port, releases it and a peer binds it later: two xdist workers
-    # could be handed the same one. Each worker takes its ports from its own slice of 20000-31999
-    # (below Linux's ephemeral range, where the OS's own bind(0) picks) instead.
+    # could be handed the same one. Each worker takes its ports from its own slice of the run's
+    # range instead: FLIGHTAPP_PORT_RANGE as the run was started with (another job on the machine
+    # can be given a disjoint one), else 20000-31999 (below Linux's ephemeral range, where the
+    # OS's own bind(0) picks). The first process to get here (xdist's controller, or the only one)
+    # records the run's range for the workers, whose FLIGHTAPP_PORT_RANGE is then their slice.
+    base = os.environ.setdefault(
+        "FLIGHTAPP_TEST_PORT_RANGE", os.environ.get("FLIGHTAPP_PORT_RANGE", "20000-31999")
+    )
+    lo, hi = (int(x) for x in base.split("-"))
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
     count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     k = int(worker[2:]) if worker[2:].isdigit() else 0
-    size = 12000 // max(1, count)
-    os.environ["FLIGHTAPP_PORT_RANGE"] = f"{20000 + k * size}-{20000 + (k + 1) * size - 1}"
+    size = (hi - lo + 1) // max(1, count)
+    os.environ["FLIGHTAPP_PORT_RANGE"] = f"{lo + k * size}-{lo + (k + 1) * size - 1}"
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:

@@ -156,6 +156,21 @@ def free_port(kind: int, host: str = "127.0.0.1") -> int:
     raise OSError(errno.EADDRINUSE, f"no free port in {PORT_RANGE_ENV}={spec}")
 
 
+def held_udp_socket(host: str = "127.0.0.1", tries: int = 20) -> socket.socket:
+    """A UDP socket bound to a `free_port` and kept: a port that peers send to but no one reads
+    (the SITL's GCS port) must still be held, or another process can be handed it and receive
+    that traffic (seen: a flight's API link took a released GCS port of another flight on this
+    machine and talked to its autopilots). Never read: the kernel drops what overflows it."""
+    for _ in range(tries):
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind((host, free_port(socket.SOCK_DGRAM, host)))
+            return sock
+        except OSError:  # taken between the probe and this bind: the next one
+            sock.close()
+    raise OSError(errno.EADDRINUSE, f"no UDP port could be held on {host}")
+
+
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """A UDP port that is free on `host` right now (`free_port`)."""
     return free_port(socket.SOCK_DGRAM, host)

@@ -22,7 +22,7 @@ from flightapp.flight.profile import Phase, ProfileTiming
 from flightapp.links.base import Backend, LinkSettings, VehicleLink
 from flightapp.log.flightlog import FlightLogWriter, TlogWriter
 from flightapp.mavlink.modes import Flavour
-from flightapp.mavlink.udp import free_udp_port
+from flightapp.mavlink.udp import free_udp_port, held_udp_socket
 from flightapp.mavlink.url import UdpUrl, parse_udp_url
 from flightapp.mocap.adapters import MocapSource
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
@@ -261,6 +261,7 @@ async def fly(
     inbox = inbox or CommandInbox()
     log_path = default_log_path(mission, opts.log_dir)
     served = None
+    gcs_sink: socket.socket | None = None
     if opts.sim:  # each vehicle's link in its mission's transport: UDP, TCP or a pty serial line
         from flightapp.sim.autopilot.serving import serve_sim_links
         from flightapp.sim.world import mission_api_ports
@@ -307,7 +308,11 @@ async def fly(
     if served is not None:
         from flightapp.sim.world import SimWorld
 
-        gcs_port = free_udp_port() if opts.auto_ports else SIM_GCS_PORT
+        if opts.auto_ports:  # held for the flight: the autopilots send to it, nothing reads it
+            gcs_sink = held_udp_socket()
+            gcs_port = int(gcs_sink.getsockname()[1])
+        else:
+            gcs_port = SIM_GCS_PORT
         world = SimWorld(
             mission,
             clock,
@@ -353,6 +358,8 @@ async def fly(
         for tl in tlogs:
             tl.close()
         flight_log.close()
+        if gcs_sink is not None:
+            gcs_sink.close()
 
 
 async def _fly_with_world(runtime: FlightRuntime, world: object) -> FlightSummary:

@@ -30,3 +30,24 @@ def test_without_a_range_the_os_chooses(monkeypatch: pytest.MonkeyPatch) -> None
     p = udp.free_udp_port()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", p))  # it is free
+
+
+def test_a_held_port_is_never_handed_to_another_process_with_the_same_range(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The SITL's GCS port is sent to and never read: held, so that a process starting on the
+    same range (another test run, a campaign) cannot be handed it and hear that traffic."""
+    monkeypatch.setenv(udp.PORT_RANGE_ENV, "28100-28103")
+    monkeypatch.setattr(udp._PortCursor, "next", None)
+    held = udp.held_udp_socket()
+    try:
+        port = held.getsockname()[1]
+        assert port == 28100
+        monkeypatch.setattr(udp._PortCursor, "next", None)  # another process: from the start
+        assert udp.free_udp_port() == 28101
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other, pytest.raises(
+            OSError, match="in use"
+        ):
+            other.bind(("127.0.0.1", port))
+    finally:
+        held.close()

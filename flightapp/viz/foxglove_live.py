@@ -77,13 +77,36 @@ def parse_address(text: str) -> FoxgloveAddress:
 SERVER_NICE = 19  # the SDK threads' nice value (Linux: per thread); the flight's threads keep 0
 
 
-def _native_threads() -> set[int]:
-    """This process's threads that are not Python's (none off Linux, without /proc)."""
+SDK_THREAD_PREFIX = "tokio-"  # the SDK's runtime names its threads tokio-*
+NAMING_WITHIN_S = 0.2  # a new thread carries its parent's name until it sets its own
+
+
+def _thread_names() -> dict[int, str]:
+    """This process's threads by id and name (empty off Linux, without /proc)."""
+    out: dict[int, str] = {}
     try:
-        tids = {int(t) for t in os.listdir("/proc/self/task")}
+        for t in os.listdir("/proc/self/task"):
+            try:
+                with open(f"/proc/self/task/{t}/comm") as fh:
+                    out[int(t)] = fh.read().strip()
+            except OSError:  # ended while listed
+                continue
     except OSError:
-        return set()
-    return tids - {t.native_id for t in threading.enumerate() if t.native_id is not None}
+        pass
+    return out
+
+
+def _new_sdk_threads(before: set[int]) -> set[int]:
+    """The threads started since `before` that the SDK named: by name, not by "not Python's", so
+    that a Python thread starting at the same moment (no native id yet) is never taken for one.
+    Waits up to NAMING_WITHIN_S for new threads still bearing their parent's name."""
+    deadline = time.monotonic() + NAMING_WITHIN_S
+    while True:
+        new = {t: n for t, n in _thread_names().items() if t not in before}
+        unnamed = [n for n in new.values() if not n.startswith(SDK_THREAD_PREFIX)]
+        if not unnamed or time.monotonic() >= deadline:
+            return {t for t, n in new.items() if n.startswith(SDK_THREAD_PREFIX)}
+        time.sleep(0.005)
 
 
 def _renice(tids: set[int], nice: int) -> int:
@@ -132,7 +155,7 @@ class LiveServer:
         specs: Sequence[ChannelSpec] = (),
         backlog: int = DEFAULT_BACKLOG,
     ) -> None:
-        native_before = _native_threads()
+        threads_before = set(_thread_names())
         self._ctx = foxglove.Context()
         self._subs = _Subscriptions()
         self.host = address.host
@@ -144,8 +167,7 @@ class LiveServer:
         # the SDK's own threads (Rust, they never hold the interpreter) yield the cores to the
         # control loop: at the default priority their websocket work for a client took the
         # loop's core often enough to raise its p99 (docs/foxglove.md, measured)
-        # (the threads the SDK started: named tokio-* a moment later, so not found by name)
-        self.reniced = _renice(_native_threads() - native_before, SERVER_NICE)
+        self.reniced = _renice(_new_sdk_threads(threads_before), SERVER_NICE)
         self.published = 0
         self._closed = False
         self.late_channels: list[str] = []  # created while serving (the SDK's race applies)

@@ -225,4 +225,8 @@ def test_the_sdk_threads_yield_the_cores_and_python_threads_keep_their_priority(
     sdk = {t for t, n in names.items() if n.startswith("tokio-")}
     assert sdk, names  # the SDK runs its server on tokio threads
     assert all(prio[t] == SERVER_NICE for t in sdk), (prio, names)
-    assert all(prio[t] == 0 for t in python if t in prio), prio  # the flight's threads: untouched
+    # the flight's threads: untouched (an SDK thread that called into Python, a listener's
+    # callback, is listed by threading too: the names tell them apart)
+    ours = {t for t in python if t in prio and t not in sdk}
+    assert ours
+    assert all(prio[t] == 0 for t in ours), (prio, names)

@@ -111,8 +111,8 @@ def _new_sdk_threads(before: set[int]) -> set[int]:
 
 def _renice(tids: set[int], nice: int) -> int:
     """Set the nice value of these threads of this process (never lowers it: no privilege needed);
-    returns how many were changed. Only threads that are not Python's (the SDK's): a Python thread
-    at a low priority could hold the interpreter lock while the control loop waits for it."""
+    returns how many were changed. Only the SDK's (`_new_sdk_threads`): a Python thread at a low
+    priority could hold the interpreter lock while the control loop waits for it."""
     n = 0
     for tid in tids:
         try:

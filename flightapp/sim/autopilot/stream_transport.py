@@ -47,6 +47,14 @@ RADIO_PERIOD_S = 1.0  # SiK sends RADIO_STATUS about once a second
 RADIO_RSSI, RADIO_REMRSSI, RADIO_NOISE, RADIO_REMNOISE = 200, 195, 40, 42
 
 
+def _send_on(link: LinkBase, peer: TcpPeer | None, data: bytes) -> None:
+    """A TCP link's send: to its connection if it has one, unless the line loses this frame."""
+    if peer is None or link.lost_down_now():
+        return
+    if peer.write(data):
+        link.tx_bytes += len(data)
+
+
 class TcpServerLink(LinkBase):
     """Listens on bind_host:local_port (0: OS-chosen); the newest client is the partner."""
 
@@ -84,10 +92,7 @@ class TcpServerLink(LinkBase):
             self._client = None
 
     def send(self, data: bytes) -> None:
-        if self._client is None or self.lost_down_now():
-            return
-        if self._client.write(data):
-            self.tx_bytes += len(data)
+        _send_on(self, self._client, data)
 
     def close(self) -> None:
         if self._client is not None:
@@ -138,10 +143,7 @@ class TcpClientLink(LinkBase):
             log.info("link %s: connection lost (%s)", self.config.name, why)
 
     def send(self, data: bytes) -> None:
-        if self._peer is None or self.lost_down_now():
-            return
-        if self._peer.write(data):
-            self.tx_bytes += len(data)
+        _send_on(self, self._peer, data)
 
     def drop_connection(self) -> None:
         """Close the connection now (tests: the network drops it); run() connects again."""

@@ -123,6 +123,7 @@ class LinkCounters:
     rx_bad: int = 0  # CRC / framing / signature failures
     rx_foreign: int = 0  # from a system/component other than the configured autopilot
     rx_lost: int = 0  # packets the autopilot sent that never arrived (gaps in its sequence)
+    rx_dropped: int = 0  # received but dropped before the loop read them (a stalled loop)
     tx_setpoints: int = 0
     tx_vision: int = 0
     tx_commands: int = 0

@@ -16,8 +16,10 @@ numbers are not preserved).
 from __future__ import annotations
 
 import asyncio
+import collections
 import json
 import logging
+import math
 import os
 import time
 from collections.abc import Callable
@@ -62,6 +64,49 @@ def _device_identity(path: str) -> tuple[int, int] | None:
 
 _MavlinkMessage: Any = None  # mavsdk.plugins.mavlink_direct.MavlinkMessage, on first use
 
+# what _on_message reads (COMMAND_ACK is MAVSDK's: send_command waits for it itself)
+_READ_MESSAGES = (
+    "HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE", "SYS_STATUS",
+    "STATUSTEXT", "PARAM_VALUE",
+)  # fmt: skip
+INBOX_MAX = 2000  # messages queued for the loop (~10 s of the telemetry flightapp asks for)
+
+# SET_ATTITUDE_TARGET's fields as JSON for MavlinkDirect, formatted (not json.dumps of a dict) and
+# only the non-zero ones: MAVSDK parses this string (nlohmann::json) on the caller's thread, and
+# that parse is most of its send (tools/bench_mavsdk_send.py). A new libmav message is zeroed (the
+# body rates, thrust_body), MAVSDK sets target_system / target_component from the MavlinkMessage's
+# target ids; tests/links/test_mavsdk_wire.py checks the bytes on the wire against pymavlink's
+# encoding. repr of a finite float is the shortest string that reads back as the same double, as
+# json.dumps writes it; non-finite values take json.dumps (NaN is not JSON: MAVSDK refuses it).
+_SAT_JSON = '{"time_boot_ms":%d,"type_mask":%d,"q":[%r,%r,%r,%r],"thrust":%r}'
+
+
+async def _first_autopilot(sdk: Any) -> Any:
+    """MAVSDK's first autopilot, waited for without a thread (first_autopilot_async); cancelling
+    the wait cancels MAVSDK's."""
+    loop = asyncio.get_running_loop()
+    found: asyncio.Future[Any] = loop.create_future()
+
+    def on_result(system: Any) -> None:  # MAVSDK's callback thread
+        loop.call_soon_threadsafe(_set_if_pending, found, system)
+
+    wait = sdk.first_autopilot_async(-1.0, on_result)  # negative: no timeout
+    try:
+        return await found
+    finally:
+        sdk.cancel_first_autopilot(wait)
+
+
+def _destroy_after(sdk: Any, opened: asyncio.Future[Any]) -> None:
+    if not opened.cancelled():
+        opened.exception()  # retrieved: the link was cancelled, nobody else will read it
+    sdk.destroy()
+
+
+def _set_if_pending(fut: asyncio.Future[Any], value: Any) -> None:
+    if not fut.done():
+        fut.set_result(value)
+
 
 class MavsdkLink(CommandLongActions):
     def __init__(
@@ -98,45 +143,64 @@ class MavsdkLink(CommandLongActions):
         self._tlog_mav: dict[tuple[int, int], Any] = {}
         self._t0 = clock.now()
         self._loop: asyncio.AbstractEventLoop | None = None
+        # (name, sysid, compid, fields_json) from MAVSDK's callback thread, drained on the loop
+        self._inbox: collections.deque[tuple[str, int, int, str]] = collections.deque()
+        self._wake_pending = False
 
     # -- lifecycle -------------------------------------------------------------------------
     async def run(self) -> None:
-        from mavsdk.asyncio import Configuration, Mavsdk
-        from mavsdk.asyncio.exceptions import MavsdkConnectionError
-        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        # MAVSDK's synchronous API (mavsdk.Mavsdk, mavsdk.plugins.mavlink_direct.MavlinkDirect): its
+        # public classes. The asyncio wrappers hand every send to an executor thread and give the
+        # plugin only through a private attribute; what blocks here (opening the connection, the
+        # COMMAND_LONG round trip) goes to a thread, the rest returns at once.
+        from mavsdk import Configuration, Mavsdk, MavsdkError
+        from mavsdk.plugins.mavlink_direct import MavlinkDirect
 
         self._loop = asyncio.get_running_loop()
         cfg = Configuration.create_manual(
             self.settings.own_system, self.settings.own_component, True
         )
-        async with Mavsdk(cfg) as sdk:
+        sdk = Mavsdk(cfg)
+        direct: Any = None
+        subscriptions: list[Any] = []
+        # opening may block (a TCP client connects): in a thread, and MAVSDK is destroyed only
+        # after it returned, also when this task is cancelled meanwhile
+        connecting = self._loop.run_in_executor(
+            None, sdk.add_any_connection_with_handle, self.settings.url
+        )
+        try:
             try:
-                handle = await sdk.add_any_connection(self.settings.url)
-            except MavsdkConnectionError as exc:
+                handle = await asyncio.shield(connecting)
+            except MavsdkError as exc:  # mavsdk.exceptions.ConnectionError
                 # MAVSDK gives its own result code only (SOCKET_ERROR, BIND_ERROR...); the OS's
                 # reason is in MAVSDK's log line ("Bind error: Address already in use")
                 self._failure.fail(
                     self.settings, f"MAVSDK could not open the connection: {exc} (its log line says why)"
                 )
                 return
-            system = None
-            while system is None:
-                system = await sdk.first_autopilot(timeout_s=1.0)
-            direct = MavlinkDirectAsync(system)
-            self._direct = direct._plugin
-            subscription = self._direct.subscribe_message("", self._from_mavsdk_thread)
+            system = await _first_autopilot(sdk)
+            direct = MavlinkDirect(system)
+            # Only what the link reads crosses into Python, unless the .tlog wants everything:
+            # MAVSDK filters by name before its callback thread takes the GIL.
+            names = ("",) if self._tlog is not None else _READ_MESSAGES
+            subscriptions = [direct.subscribe_message(n, self._from_mavsdk_thread) for n in names]
+            self._direct = direct
             url = parse_url(self.settings.url)
-            try:
-                async with asyncio.TaskGroup() as tg:
-                    if isinstance(url, SerialUrl):
-                        tg.create_task(self._keep_serial(sdk, handle, url.device))
-                    while True:
-                        if not self._tracker.refresh(self._clock.now()):
-                            self._connected.clear()
-                        await self._clock.sleep(0.2)
-            finally:
-                self._direct.unsubscribe_message(subscription)
-                self._direct = None
+            async with asyncio.TaskGroup() as tg:
+                if isinstance(url, SerialUrl):
+                    tg.create_task(self._keep_serial(sdk, handle, url.device))
+                while True:
+                    if not self._tracker.refresh(self._clock.now()):
+                        self._connected.clear()
+                    await self._clock.sleep(0.2)
+        finally:
+            self._direct = None
+            for sub in subscriptions:
+                direct.unsubscribe_message(sub)
+            if connecting.done():
+                sdk.destroy()  # its connections, threads and the plugin with them
+            else:
+                connecting.add_done_callback(lambda f: _destroy_after(sdk, f))
 
     async def _keep_serial(self, sdk: Any, handle: Any, device: str) -> None:
         """MAVSDK does not reopen a serial device that vanished and came back (USB
@@ -145,7 +209,7 @@ class MavsdkLink(CommandLongActions):
         endpoint retries): gone or replaced (another device node, a new symlink), remove the
         connection (MAVSDK's public remove_connection) and add it again once the device is
         there; then ask for a HEARTBEAT at once, as the pymavlink link does on each reconnection."""
-        from mavsdk.asyncio.exceptions import MavsdkConnectionError
+        from mavsdk import MavsdkError
 
         opened = _device_identity(device)
         while True:
@@ -155,15 +219,17 @@ class MavsdkLink(CommandLongActions):
                 continue
             if handle is not None:
                 log.warning("%s: serial device %s gone; reopening", self.settings.vehicle_id, device)
-                await sdk.remove_connection(handle)
+                await asyncio.to_thread(sdk.remove_connection, handle)
                 handle = None
                 self.serial_reopens_lost += 1
             opened = None
             if now is None:
                 continue
             try:
-                handle = await sdk.add_any_connection(self.settings.url)
-            except MavsdkConnectionError as exc:
+                handle = await asyncio.to_thread(
+                    sdk.add_any_connection_with_handle, self.settings.url
+                )
+            except MavsdkError as exc:
                 log.debug("%s: reopen failed (%s)", self.settings.vehicle_id, exc)
                 continue
             opened = now
@@ -210,11 +276,31 @@ class MavsdkLink(CommandLongActions):
 
     # -- receive (MAVSDK calls back on its own thread) ---------------------------------------
     def _from_mavsdk_thread(self, msg: Any, _user: Any) -> None:
-        loop = self._loop
-        if loop is not None and not loop.is_closed():
-            loop.call_soon_threadsafe(
-                self._on_message, msg.message_name, msg.system_id, msg.component_id, msg.fields_json
-            )
+        """MAVSDK's callback thread, holding the GIL: queue the message and wake the loop once per
+        burst (call_soon_threadsafe writes the loop's self-pipe: a syscall and a loop iteration
+        each), not once per message."""
+        inbox = self._inbox
+        if len(inbox) >= INBOX_MAX:  # the loop has not run for seconds: keep what came first
+            if not self.counters.rx_dropped:
+                log.warning(
+                    "%s: the event loop has not read MAVSDK's messages for %d of them; dropping",
+                    self.settings.vehicle_id, INBOX_MAX,
+                )  # fmt: skip
+            self.counters.rx_dropped += 1
+            return
+        inbox.append((msg.message_name, msg.system_id, msg.component_id, msg.fields_json))
+        # after the append: a drain that cleared the flag before it will see the message
+        if not self._wake_pending:
+            self._wake_pending = True
+            loop = self._loop
+            if loop is not None and not loop.is_closed():
+                loop.call_soon_threadsafe(self._drain_inbox)
+
+    def _drain_inbox(self) -> None:
+        self._wake_pending = False  # before draining: a message queued from now on wakes again
+        inbox = self._inbox
+        while inbox:
+            self._on_message(*inbox.popleft())
 
     def _on_message(self, name: str, sysid: int, compid: int, fields_json: str) -> None:
         if sysid != self.settings.target_system or compid != self.settings.target_component:
@@ -276,7 +362,7 @@ class MavsdkLink(CommandLongActions):
             pass
 
     # -- send ------------------------------------------------------------------------------
-    def _message(self, name: str, fields: dict[str, Any]) -> Any:
+    def _message(self, name: str, fields: dict[str, Any] | str) -> Any:
         global _MavlinkMessage
         if _MavlinkMessage is None:  # imported once, not on every setpoint
             from mavsdk.plugins.mavlink_direct import MavlinkMessage
@@ -289,14 +375,15 @@ class MavsdkLink(CommandLongActions):
             st.own_component,
             st.target_system,
             st.target_component,
-            json.dumps(fields),
+            fields if type(fields) is str else json.dumps(fields),
         )
 
-    def _send(self, name: str, fields: dict[str, Any]) -> bool:
-        if self._direct is None:
+    def _send(self, name: str, fields: dict[str, Any] | str) -> bool:
+        direct = self._direct
+        if direct is None:
             return False
         try:
-            self._direct.send_message(self._message(name, fields))
+            direct.send_message(self._message(name, fields))
         except Exception as exc:
             log.debug("%s: send %s failed: %s", self.settings.vehicle_id, name, exc)
             return False
@@ -356,22 +443,28 @@ class MavsdkLink(CommandLongActions):
 
     def send_attitude_target(self, sp: AttitudeThrustSetpoint) -> None:
         self.counters.tx_setpoints += 1
+        st = self.settings
         q = sp.q_ned_frd
-        self._send(
-            "SET_ATTITUDE_TARGET",
-            {
-                "time_boot_ms": int((self._clock.now() - self._t0) * 1000) & 0xFFFFFFFF,
-                "target_system": self.settings.target_system,
-                "target_component": self.settings.target_component,
-                "type_mask": ATTITUDE_TARGET_IGNORE_BODY_RATES,
-                "q": q.tolist() if type(q) is np.ndarray else [float(x) for x in q],
+        q0, q1, q2, q3 = q.tolist() if type(q) is np.ndarray else [float(x) for x in q]
+        thrust = float(sp.thrust)
+        boot_ms = int((self._clock.now() - self._t0) * 1000) & 0xFFFFFFFF
+        mask = ATTITUDE_TARGET_IGNORE_BODY_RATES
+        if math.isfinite(q0 + q1 + q2 + q3 + thrust):
+            fields: dict[str, Any] | str = _SAT_JSON % (boot_ms, mask, q0, q1, q2, q3, thrust)
+        else:
+            fields = {
+                "time_boot_ms": boot_ms,
+                "target_system": st.target_system,
+                "target_component": st.target_component,
+                "type_mask": mask,
+                "q": [q0, q1, q2, q3],
                 "body_roll_rate": 0.0,
                 "body_pitch_rate": 0.0,
                 "body_yaw_rate": 0.0,
-                "thrust": float(sp.thrust),
+                "thrust": thrust,
                 "thrust_body": [0.0, 0.0, 0.0],
-            },
-        )
+            }
+        self._send("SET_ATTITUDE_TARGET", fields)
 
     def send_vision(self, position_ned: FloatArray, rpy_ned: tuple[float, float, float]) -> None:
         p = np.asarray(position_ned, dtype=float)

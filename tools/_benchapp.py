@@ -42,6 +42,7 @@ from flightapp.runtime.control import CycleResult
 from flightapp.runtime.launch import LaunchOptions, run_flight
 from flightapp.runtime.probe import Probe
 
+T_START = time.monotonic()  # the process's start, for its CPU share
 _NS = time.perf_counter_ns
 
 # the stages of one cycle: (name, the hook that starts it, the hook that ends it)
@@ -339,6 +340,13 @@ def main(argv: list[str] | None = None) -> int:
         help="fly under SCHED_FIFO (flightapp fly's option)",
     )
     ap.add_argument(
+        "--busy-poll",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="poll from MS ms before each frame is due (flightapp fly's option)",
+    )
+    ap.add_argument(
         "--foxglove",
         type=int,
         default=None,
@@ -381,6 +389,7 @@ def main(argv: list[str] | None = None) -> int:
         ),
         backends=tuple(args.backends) if args.backends else None,
         rt_priority=args.rt_priority,
+        busy_poll_s=args.busy_poll * 1e-3 if args.busy_poll is not None else None,
         probe=probe,
     )
     try:
@@ -404,6 +413,10 @@ def main(argv: list[str] | None = None) -> int:
         "log_dropped": rt.log_dropped,
         "foxglove_published": None if live is None else live.published,
         "cycles": rt.stats.cycles,
+        # the process's CPU time (every thread: MAVSDK's too) over its wall time, start-up included
+        "cpu_s": time.process_time(),
+        "busy_poll": summary.busy_poll.as_json() if summary.busy_poll is not None else None,
+        "wall_s": time.monotonic() - T_START,
         "events": [f"{e.t:7.2f} {e.kind.value}: {e.text}" for e in summary.events],
     }
     if isinstance(probe, StageProbe) and args.profile == "sections":

@@ -356,6 +356,15 @@ def main(argv: list[str] | None = None) -> int:
         "in the same run: its flightapp first on PYTHONPATH, its own tools/_benchapp.py; runs "
         "alternate this tree / DIR and a line gives the ratio this / DIR of each figure",
     )
+    ap.add_argument(
+        "--this-arg",
+        action="append",
+        default=[],
+        metavar="ARG",
+        help="an extra tools/_benchapp.py argument for this tree's app only, not the baseline's "
+        "(e.g. --baseline-src WORKTREE-OF-THIS-COMMIT --this-arg=--busy-poll --this-arg=0.5: this code with and "
+        "without an option, alternating); repeat for each token",
+    )
     args = ap.parse_args(argv)
     if args.foxglove and args.baseline_src is not None:
         ap.error("--foxglove and --baseline-src: one comparison at a time")
@@ -399,8 +408,12 @@ def main(argv: list[str] | None = None) -> int:
     for backend in args.backends:
         for rate in args.rates:
             by_src: dict[Path | None, list[RunStats]] = {src: [] for src in sides}
+            cpu: dict[Path | None, list[float]] = {src: [] for src in sides}
+            polled: list[float] = []
             for _ in range(args.runs):
                 for src in sides:
+                    is_base = base is not None and src is base
+                    own = () if is_base else tuple(args.this_arg)
                     with foxglove_client(src is FOXGLOVE, args.foxglove_client) as extra:
                         st, info = run_app_retry(
                             args.mission,
@@ -409,9 +422,13 @@ def main(argv: list[str] | None = None) -> int:
                             args.seconds,
                             args.warmup,
                             work,
-                            app_args=(*app_args, *extra),
+                            app_args=(*app_args, *own, *extra),
                             src=None if src is FOXGLOVE else src,
                         )
+                    if "cpu_s" in info:  # an older tree's _benchapp does not say
+                        cpu[src].append(float(info["cpu_s"]) / float(info["wall_s"]))
+                    if info.get("busy_poll"):
+                        polled.append(float(info["busy_poll"]["share_of_flight"]))
                     if src is FOXGLOVE:
                         print(f"  foxglove: the app published {info['foxglove_published']}")
                     if st.notes or "exceeded" not in str(info["abort_reason"]):
@@ -438,6 +455,24 @@ def main(argv: list[str] | None = None) -> int:
                 old.label = f"{old.label} (baseline)"
                 print(_row(old, floors.get(rate)), flush=True)
                 print("  " + ratio_line(results[(backend, rate)], old), flush=True)
+            shares = {
+                ("baseline" if base is not None and src is base else "this tree"): (
+                    statistics.median(v)
+                )
+                for src, v in cpu.items()
+                if v
+            }
+            if shares:
+                print(
+                    "  app CPU (process time / wall time, start-up included): "
+                    + ", ".join(f"{k} {v:.0%} of a core" for k, v in shares.items())
+                    + (
+                        f"; busy-poll: polling {statistics.median(polled):.0%} of the flight"
+                        if polled
+                        else ""
+                    ),
+                    flush=True,
+                )
     if args.overload:
         st, info = run_app_retry(
             args.mission,

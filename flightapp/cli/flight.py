@@ -71,6 +71,15 @@ def add_fly(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "limit): the control loop's tail latency then does not depend on other processes "
         "(docs/runtime.md)",
     )
+    p.add_argument(
+        "--busy-poll",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="poll the sockets instead of sleeping from MS milliseconds before each mocap frame "
+        "is due until it arrives (real time only): a cycle that does not start from a sleeping "
+        "CPU runs faster; costs about (MS + 0.5) ms of a core per frame (docs/runtime.md)",
+    )
     add_foxglove_arguments(p)
     p.set_defaults(run=_run_fly)
 
@@ -85,6 +94,9 @@ def _run_fly(args: argparse.Namespace) -> int:
         return EXIT_INVALID
     if args.speed is not None and not args.speed > 0:
         print(f"flightapp: --speed must be > 0, got {args.speed}", file=sys.stderr)
+        return EXIT_INVALID
+    if args.busy_poll is not None and not args.busy_poll > 0:
+        print(f"flightapp: --busy-poll must be > 0 ms, got {args.busy_poll}", file=sys.stderr)
         return EXIT_INVALID
     if args.rt_priority is not None:
         from flightapp.runtime.realtime import RealtimeError, check_priority
@@ -156,6 +168,7 @@ def _run_fly(args: argparse.Namespace) -> int:
             foxglove_rate_hz=rate,
         ),
         rt_priority=args.rt_priority,
+        busy_poll_s=args.busy_poll * 1e-3 if args.busy_poll is not None else None,
     )
     try:
         summary = run_flight(mission, opts)

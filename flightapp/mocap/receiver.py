@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import socket
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -216,6 +217,9 @@ class MocapReceiver(asyncio.DatagramProtocol):
         self._sock: socket.socket | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._draining = False  # inside _readable: the consumer runs once, after the drain
+        # told time.monotonic() of each accepted frame (the busy-poll selector's hint: the next
+        # one is due a period later, runtime/polling.py); None: nobody asks
+        self.frame_hint: Callable[[float], None] | None = None
         self.system = "sim"  # the mission's mocap.system and the adapter feeding this receiver
         self.adapter = "flightapp SITL wire v1"
 
@@ -361,6 +365,8 @@ class MocapReceiver(asyncio.DatagramProtocol):
             vehicles=(v1, v2),
         )
         self.slot.put(obs)
+        if self.frame_hint is not None:
+            self.frame_hint(time.monotonic())
         if self.on_frame is not None:
             self.on_frame(frame)
         if self._listeners:

@@ -125,6 +125,25 @@ class FlightStats:
 
 
 @dataclass(frozen=True, slots=True)
+class BusyPollSummary:
+    """What `fly --busy-poll` cost (runtime/polling.py): the windows polled around the expected
+    mocap frames and the wall time spent polling in them, a core's time."""
+
+    lead_s: float  # polling started this long before each frame was due
+    windows: int
+    polled_s: float
+    share_of_flight: float  # polled_s / the flight's duration: the share of one core
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "lead_s": self.lead_s,
+            "windows": self.windows,
+            "polled_s": round(self.polled_s, 3),
+            "share_of_flight": round(self.share_of_flight, 4),
+        }
+
+
+@dataclass(frozen=True, slots=True)
 class FlightEnd:
     """How the flight ended, measured after the control stopped commanding (runtime.monitor):
     from the mocap estimate, until both vehicles were disarmed and at rest or the monitor timed
@@ -164,6 +183,7 @@ class FlightSummary:
     end: FlightEnd | None = None  # after the control stopped (None: nothing armed)
     links: tuple[LinkTraffic, ...] = ()  # what each vehicle's link carried (docs/links.md)
     plan_loop_gaps: LoopGapSummary | None = None  # the plan's control-cycle gaps (None: no plan flown)
+    busy_poll: BusyPollSummary | None = None  # fly --busy-poll only
 
     def as_json(self) -> dict[str, object]:
         doc: dict[str, object] = {
@@ -187,6 +207,8 @@ class FlightSummary:
             doc["plan_loop_gaps"] = self.plan_loop_gaps.as_json()
         if self.links:
             doc["links"] = [lt.as_json() for lt in self.links]
+        if self.busy_poll is not None:
+            doc["busy_poll"] = self.busy_poll.as_json()
         if self.sim is not None:
             doc["sim"] = self.sim.as_json()
         return doc

@@ -26,8 +26,9 @@ from flightapp.mavlink.udp import free_udp_port, held_udp_socket
 from flightapp.mavlink.url import UdpUrl, parse_udp_url
 from flightapp.mocap.adapters import MocapSource
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions, default_log_path
-from flightapp.runtime.events import FlightSummary
+from flightapp.runtime.events import BusyPollSummary, FlightSummary
 from flightapp.runtime.operator import Command, CommandInbox, OperatorCommand
+from flightapp.runtime.polling import PollingSelector
 from flightapp.runtime.probe import NULL_PROBE, Probe
 
 log = logging.getLogger(__name__)
@@ -53,6 +54,7 @@ class LaunchOptions:
     backends: tuple[str, str] | None = None  # override each vehicle's link backend
     control_socket: bool = True  # serve the local control socket (flightapp abort / monitor)
     rt_priority: int | None = None  # SCHED_FIFO priority for the flight (runtime/realtime.py)
+    busy_poll_s: float | None = None  # poll this long before each frame is due (runtime/polling.py)
     probe: Probe = NULL_PROBE  # the runtime's stage hooks (runtime/probe.py; the benchmarks')
 
 
@@ -232,8 +234,13 @@ def make_link(settings: LinkSettings, clock: Clock, tlog: TlogWriter | None) -> 
 
 
 async def fly(
-    mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None = None
+    mission: Mission,
+    opts: LaunchOptions,
+    inbox: CommandInbox | None = None,
+    poller: PollingSelector | None = None,
 ) -> FlightSummary:
+    """The flight; `poller`: the running loop's busy-polling selector, told when each next mocap
+    frame is due (run_flight makes both)."""
     simc = mission.config.sim
     speed = opts.speed if opts.speed is not None else simc.speed
     backends = opts.backends or tuple(v.link.backend for v in mission.config.vehicles)
@@ -303,6 +310,13 @@ async def fly(
     receiver = source.receiver
     for line in source.describe:
         log.info(line)
+    if poller is not None:
+        period = 1.0 / mission.config.mocap.rate_hz
+        receiver.frame_hint = lambda t: poller.expect(t + period)
+        log.info(
+            "busy-poll: from %.2f ms before each frame is due (mocap.rate_hz %g)",
+            poller.lead_s * 1e3, mission.config.mocap.rate_hz,
+        )  # fmt: skip
     world = None
     urls = None
     if served is not None:
@@ -346,8 +360,12 @@ async def fly(
             )
     try:
         if world is None:
-            return await runtime.run()
-        return await _fly_with_world(runtime, world)
+            summary = await runtime.run()
+        else:
+            summary = await _fly_with_world(runtime, world)
+        if poller is not None:
+            summary = replace(summary, busy_poll=_busy_poll_summary(poller, summary.duration_s))
+        return summary
     finally:
         if opts.install_signal_handlers:
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -360,6 +378,15 @@ async def fly(
         flight_log.close()
         if gcs_sink is not None:
             gcs_sink.close()
+
+
+def _busy_poll_summary(poller: PollingSelector, duration_s: float) -> BusyPollSummary:
+    share = poller.spin_s / duration_s if duration_s > 0 else 0.0
+    log.info(
+        "busy-poll: %d windows, %.2f s polled (%.0f %% of a core over the flight)",
+        poller.spins, poller.spin_s, 100 * share,
+    )  # fmt: skip
+    return BusyPollSummary(poller.lead_s, poller.spins, poller.spin_s, share)
 
 
 async def _fly_with_world(runtime: FlightRuntime, world: object) -> FlightSummary:
@@ -414,17 +441,43 @@ def run_flight(
                 f"--rt-priority is for flights at real time; the SITL at speed {speed:g} runs on "
                 "virtual time (a real-time task that never sleeps would hold a core)"
             )
+        if opts.busy_poll_s is not None:
+            raise LaunchError(
+                f"--busy-poll is for flights at real time; the SITL at speed {speed:g} runs on "
+                "virtual time (no wall-clock moment to poll towards)"
+            )
         from flightapp.sim.lockstep import LockstepEventLoop
 
         with asyncio.Runner(loop_factory=lambda: LockstepEventLoop(speed)) as runner:
             return runner.run(fly(mission, opts, inbox))
+    poller = None
+    if opts.busy_poll_s is not None:
+        try:
+            poller = PollingSelector(opts.busy_poll_s)
+        except ValueError as exc:
+            raise LaunchError(f"--busy-poll: {exc}") from None
     if opts.rt_priority is None:
+        return _run_loop(mission, opts, inbox, poller)
+    return _run_realtime(mission, opts, inbox, opts.rt_priority, poller)
+
+
+def _run_loop(
+    mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None, poller: PollingSelector | None
+) -> FlightSummary:
+    """The flight on asyncio's ordinary loop, or on one whose selector busy-polls around each
+    expected mocap frame (`poller`, a runtime.polling.PollingSelector)."""
+    if poller is None:
         return asyncio.run(fly(mission, opts, inbox))
-    return _run_realtime(mission, opts, inbox, opts.rt_priority)
+    with asyncio.Runner(loop_factory=lambda: asyncio.SelectorEventLoop(poller)) as runner:
+        return runner.run(fly(mission, opts, inbox, poller))
 
 
 def _run_realtime(
-    mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None, priority: int
+    mission: Mission,
+    opts: LaunchOptions,
+    inbox: CommandInbox | None,
+    priority: int,
+    poller: PollingSelector | None = None,
 ) -> FlightSummary:
     """The flight under SCHED_FIFO `priority`, entered before the flight starts any thread (they
     inherit it) and left afterwards."""
@@ -445,7 +498,7 @@ def _run_realtime(
                 if thr is None
                 else f" (throttled to {thr.runtime_us} us per {thr.period_us} us)",
             )
-            return asyncio.run(fly(mission, opts, inbox))
+            return _run_loop(mission, opts, inbox, poller)
     except RealtimeError as exc:
         raise LaunchError(str(exc)) from None
 

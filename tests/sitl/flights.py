@@ -25,6 +25,7 @@ def fly_sitl(
     overrides: list[str] | None = None,
     speed: float = math.inf,
     max_duration_s: float = 400.0,
+    busy_poll_s: float | None = None,
 ) -> FlightSummary:
     m = load_mission(MISSIONS / mission, overrides or [])
     opts = LaunchOptions(
@@ -34,6 +35,7 @@ def fly_sitl(
         log_dir=tmp_path,
         runtime=RuntimeOptions(assume_yes=True, max_duration_s=max_duration_s),
         install_signal_handlers=False,
+        busy_poll_s=busy_poll_s,
     )
     return run_flight(m, opts)
 

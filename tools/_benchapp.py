@@ -39,7 +39,7 @@ from flightapp.config import load_mission
 from flightapp.mocap.receiver import MocapObservation
 from flightapp.runtime.app import FlightRuntime, RuntimeOptions
 from flightapp.runtime.control import CycleResult
-from flightapp.runtime.launch import LaunchOptions, run_flight
+from flightapp.runtime.launch import FLIGHT_SWITCH_INTERVAL_S, LaunchOptions, run_flight
 from flightapp.runtime.probe import Probe
 
 T_START = time.monotonic()  # the process's start, for its CPU share
@@ -354,8 +354,6 @@ def main(argv: list[str] | None = None) -> int:
         help="serve the flight live on 127.0.0.1:PORT (fly --foxglove; the bench's client connects)",
     )
     args = ap.parse_args(argv)
-    if args.switch_interval is not None:
-        sys.setswitchinterval(args.switch_interval)
     if args.gc_off:
         gc.disable()
     mission = load_mission(args.mission, args.set)
@@ -390,6 +388,10 @@ def main(argv: list[str] | None = None) -> int:
         backends=tuple(args.backends) if args.backends else None,
         rt_priority=args.rt_priority,
         busy_poll_s=args.busy_poll * 1e-3 if args.busy_poll is not None else None,
+        # what `flightapp fly` sets, unless the diagnostic asks for another
+        switch_interval_s=(
+            args.switch_interval if args.switch_interval is not None else FLIGHT_SWITCH_INTERVAL_S
+        ),
         probe=probe,
     )
     try:

@@ -1,7 +1,8 @@
 """The MAVSDK backend's own floor: MavlinkDirect.send_message, from the call to the datagram on the wire.
 
     .venv/bin/python tools/bench_mavsdk_send.py [--count 3000] [--rate 250] [--busy-us 0 300]
-        [--telemetry off on] [--subscribe none read all] [--runs 3]
+        [--telemetry off on] [--subscribe none read all] [--fields short full]
+        [--between sleep|spin] [--runs 3]
 
 One process, nothing else of flightapp's: a MAVSDK (native 4.x, its synchronous public API)
 instance connected on loopback to a bare UDP "autopilot" (a thread that sends a HEARTBEAT every
@@ -18,6 +19,10 @@ MAVSDK's I/O thread parses it while it sends. --subscribe: what crosses into Pyt
 none; read = one MavlinkDirect subscription per message flightapp's link reads (HEARTBEAT,
 ATTITUDE, ...); all = the "" subscription (every message, as with a .tlog). Each subscription's
 callback does what the link's does: queue the message and wake an asyncio loop once per burst.
+--fields: the setpoint's JSON as the link sends it (short: its non-zero fields, formatted) or every
+field through json.dumps (full: the link before 2026-12-18). --between spin: the main thread spins
+instead of sleeping between two sends, so each call runs on a warm CPU (the cost of the call
+itself, without the wake-up from a sleep).
 
 MAVSDK 4 queues each message (MavlinkDirectImpl::send_message -> SystemImpl::queue_message) for its
 own I/O thread; this tool shows what that costs with no other process, so that the flight
@@ -143,7 +148,13 @@ async def _first_autopilot(sdk: Any) -> Any:
 
 
 async def one_run(
-    count: int, rate: float, busy_us: float, telemetry: bool, subscribe: str, fields: str
+    count: int,
+    rate: float,
+    busy_us: float,
+    telemetry: bool,
+    subscribe: str,
+    fields: str,
+    between: str = "sleep",
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
     from mavsdk import Configuration, Mavsdk
     from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
@@ -184,7 +195,12 @@ async def one_run(
             if busy_us > 0:
                 while time.time() - t1 < busy_us * 1e-6:
                     pass
-            await asyncio.sleep(1.0 / rate)
+            if between == "spin":  # the thread stays on its CPU: caches warm, vCPU not halted
+                while time.time() - t0 < 1.0 / rate:
+                    pass
+                await asyncio.sleep(0)
+            else:
+                await asyncio.sleep(1.0 / rate)
         await asyncio.sleep(0.2)  # the last datagrams
     finally:
         ap.stop.set()
@@ -203,11 +219,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--telemetry", nargs="+", choices=["off", "on"], default=["off"])
     ap.add_argument("--subscribe", nargs="+", choices=["none", "read", "all"], default=["none"])
     ap.add_argument("--fields", nargs="+", choices=["short", "full"], default=["short"])
+    ap.add_argument(
+        "--between",
+        choices=["sleep", "spin"],
+        default="sleep",
+        help="between two sends the main thread sleeps (as the flight loop does) or spins",
+    )
     ap.add_argument("--runs", type=int, default=3)
     a = ap.parse_args(argv)
     print(
         f"# {time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, load "
-        f"{os.getloadavg()[0]:.2f}; {a.runs} runs x {a.count} messages at {a.rate:g} Hz"
+        f"{os.getloadavg()[0]:.2f}; {a.runs} runs x {a.count} messages at {a.rate:g} Hz; "
+        f"between sends the main thread {'spins' if a.between == 'spin' else 'sleeps'}"
     )
     print(
         f"{'busy after call':<16} {'fields':>6} {'telemetry':>9} {'subscribe':>9} {'arrived':>11} "
@@ -220,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         p50, p99, call, got, into = [], [], [], 0, 0
         for _ in range(a.runs):
             lat, calls, arrived, received = asyncio.run(
-                one_run(a.count, a.rate, busy, telemetry == "on", sub, fields)
+                one_run(a.count, a.rate, busy, telemetry == "on", sub, fields, a.between)
             )
             p50.append(float(np.percentile(lat, 50)))
             p99.append(float(np.percentile(lat, 99)))

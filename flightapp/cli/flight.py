@@ -116,7 +116,12 @@ def _run_fly(args: argparse.Namespace) -> int:
         return EXIT_INVALID
     from flightapp.runtime.app import RuntimeOptions
     from flightapp.runtime.ipc import default_socket_path
-    from flightapp.runtime.launch import LaunchError, LaunchOptions, run_flight
+    from flightapp.runtime.launch import (
+        FLIGHT_SWITCH_INTERVAL_S,
+        LaunchError,
+        LaunchOptions,
+        run_flight,
+    )
     from flightapp.viz.foxglove_live import FoxgloveError
 
     try:  # before any link opens: a bad address, rate or a taken port is refused here
@@ -169,6 +174,7 @@ def _run_fly(args: argparse.Namespace) -> int:
         ),
         rt_priority=args.rt_priority,
         busy_poll_s=args.busy_poll * 1e-3 if args.busy_poll is not None else None,
+        switch_interval_s=FLIGHT_SWITCH_INTERVAL_S,
     )
     try:
         summary = run_flight(mission, opts)

@@ -11,6 +11,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -34,8 +35,14 @@ from flightapp.runtime.probe import NULL_PROBE, Probe
 log = logging.getLogger(__name__)
 
 
+# How long the control loop may wait for the GIL while another thread of the flight holds it (the
+# log writer's batches, MAVSDK's callback thread, the Foxglove server's callbacks): CPython lets the
+# holder run for the whole switch interval before it must hand over, 5 ms by default, a whole
+# control period at 250 Hz. Measured (docs/benchmarks.md, 2026-12-18): p99 0.82x with 0.5 ms.
+FLIGHT_SWITCH_INTERVAL_S = 0.5e-3
+
 SETTLE_S = 30.0  # SITL: how long the world may take to come to rest after the app's end [s]
-SIM_GCS_PORT = 14550  # SITL without --auto-ports: where the world's autopilots send their GCS stream
+SIM_GCS_PORT = 14550  # SITL without --auto-ports: the world's autopilots send their GCS stream here
 
 
 class LaunchError(Exception):
@@ -55,6 +62,8 @@ class LaunchOptions:
     control_socket: bool = True  # serve the local control socket (flightapp abort / monitor)
     rt_priority: int | None = None  # SCHED_FIFO priority for the flight (runtime/realtime.py)
     busy_poll_s: float | None = None  # poll this long before each frame is due (runtime/polling.py)
+    # the interpreter's GIL switch interval during a real-time flight (None: leave it as it is)
+    switch_interval_s: float | None = None
     probe: Probe = NULL_PROBE  # the runtime's stage hooks (runtime/probe.py; the benchmarks')
 
 
@@ -183,8 +192,9 @@ def _sim_port_clashes(
             continue
         out.append(
             ConfigIssue(
-                file, f"vehicles[{i}].link.url", f"--sim: udp port {url.port} is {why}; "
-                "choose another port or add --auto-ports"
+                file,
+                f"vehicles[{i}].link.url",
+                f"--sim: udp port {url.port} is {why}; choose another port or add --auto-ports",
             )
         )
     return out
@@ -273,7 +283,9 @@ async def fly(
         from flightapp.sim.autopilot.serving import serve_sim_links
         from flightapp.sim.world import mission_api_ports
 
-        api_ports = (free_udp_port(), free_udp_port()) if opts.auto_ports else mission_api_ports(mission)
+        api_ports = (
+            (free_udp_port(), free_udp_port()) if opts.auto_ports else mission_api_ports(mission)
+        )
         try:
             served = serve_sim_links(mission, api_ports, log_path.with_suffix(""), opts.auto_ports)
         except ValueError as exc:
@@ -462,14 +474,24 @@ def run_flight(
 
 
 def _run_loop(
-    mission: Mission, opts: LaunchOptions, inbox: CommandInbox | None, poller: PollingSelector | None
+    mission: Mission,
+    opts: LaunchOptions,
+    inbox: CommandInbox | None,
+    poller: PollingSelector | None,
 ) -> FlightSummary:
     """The flight on asyncio's ordinary loop, or on one whose selector busy-polls around each
-    expected mocap frame (`poller`, a runtime.polling.PollingSelector)."""
-    if poller is None:
-        return asyncio.run(fly(mission, opts, inbox))
-    with asyncio.Runner(loop_factory=lambda: asyncio.SelectorEventLoop(poller)) as runner:
-        return runner.run(fly(mission, opts, inbox, poller))
+    expected mocap frame (`poller`, a runtime.polling.PollingSelector); with the GIL's switch
+    interval at `opts.switch_interval_s` (FLIGHT_SWITCH_INTERVAL_S from the CLI) and put back after."""
+    before = sys.getswitchinterval()
+    if opts.switch_interval_s is not None:
+        sys.setswitchinterval(opts.switch_interval_s)
+    try:
+        if poller is None:
+            return asyncio.run(fly(mission, opts, inbox))
+        with asyncio.Runner(loop_factory=lambda: asyncio.SelectorEventLoop(poller)) as runner:
+            return runner.run(fly(mission, opts, inbox, poller))
+    finally:
+        sys.setswitchinterval(before)
 
 
 def _run_realtime(

@@ -14,6 +14,7 @@ from flightapp.log.records import CONTROL
 from flightapp.runtime.app import RuntimeOptions
 from flightapp.runtime.events import FlightSummary
 from flightapp.runtime.launch import LaunchOptions, run_flight
+from flightapp.runtime.probe import NULL_PROBE, Probe
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ROOT / "missions"
@@ -26,6 +27,8 @@ def fly_sitl(
     speed: float = math.inf,
     max_duration_s: float = 400.0,
     busy_poll_s: float | None = None,
+    switch_interval_s: float | None = None,
+    probe: Probe = NULL_PROBE,
 ) -> FlightSummary:
     m = load_mission(MISSIONS / mission, overrides or [])
     opts = LaunchOptions(
@@ -36,6 +39,8 @@ def fly_sitl(
         runtime=RuntimeOptions(assume_yes=True, max_duration_s=max_duration_s),
         install_signal_handlers=False,
         busy_poll_s=busy_poll_s,
+        switch_interval_s=switch_interval_s,
+        probe=probe,
     )
     return run_flight(m, opts)
 

@@ -5,7 +5,9 @@ runs with the MAVSDK backend need real time."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -13,11 +15,23 @@ import pytest
 from flightapp.config import load_mission
 from flightapp.core.control import xi_star
 from flightapp.report.step_metrics import read_trace, step_metrics, transitions_of
+from flightapp.runtime.launch import FLIGHT_SWITCH_INTERVAL_S
+from flightapp.runtime.probe import Probe
 from tests.sitl.flights import MISSIONS, TrackingFigures, fly_sitl, plan_trace, tracking_figures
 
 pytestmark = pytest.mark.sitl
 
 BOTH_PYMAVLINK = ["vehicles[0].link.backend=pymavlink", "vehicles[1].link.backend=pymavlink"]
+
+
+class SwitchIntervalSeen(Probe):
+    """The GIL's switch interval while the flight runs."""
+
+    def __init__(self) -> None:
+        self.seen: float | None = None
+
+    def flight_started(self, runtime: Any) -> None:
+        self.seen = sys.getswitchinterval()
 
 
 def _assert_safe_completion(summary) -> None:  # type: ignore[no-untyped-def]
@@ -103,16 +117,46 @@ def test_hover_tracks_the_take_off_and_landing_references(tmp_path: Path) -> Non
 
 @pytest.mark.realtime
 @pytest.mark.timeout(200)
-@pytest.mark.parametrize("backends", [("mavsdk", "pymavlink"), ("pymavlink", "mavsdk")])
-def test_hover_with_one_vehicle_on_each_backend(tmp_path: Path, backends: tuple[str, str]) -> None:
+@pytest.mark.parametrize(
+    ("backends", "busy_poll"),
+    [(("mavsdk", "pymavlink"), False), (("pymavlink", "mavsdk"), True)],
+)
+def test_hover_with_one_vehicle_on_each_backend(
+    tmp_path: Path, backends: tuple[str, str], busy_poll: bool
+) -> None:
     """The paper flew two different flight controllers: one vehicle through each backend, either way
-    round (real time: MAVSDK runs its own wall-clock timers)."""
+    round (real time: MAVSDK runs its own wall-clock timers). The second flies as `flightapp fly
+    --busy-poll 0.5` does (runtime/polling.py; the GIL's switch interval the CLI sets): the SITL
+    world's emitter and MAVSDK's callbacks share that loop, and the summary says what polling cost
+    (one real-time flight for both: the wall-clock tests run one at a time)."""
     over = [
         f"vehicles[0].link.backend={backends[0]}",
         f"vehicles[1].link.backend={backends[1]}",
         "plan.steps[0].goto.duration=8.0",  # of 20 s: settled within 3 s (the lockstep hover)
     ]
-    s = fly_sitl("hover.yaml", tmp_path, over, speed=1.0)
+    before = sys.getswitchinterval()
+    probe = SwitchIntervalSeen()
+    s = fly_sitl(
+        "hover.yaml",
+        tmp_path,
+        over,
+        speed=1.0,
+        busy_poll_s=0.5e-3 if busy_poll else None,
+        switch_interval_s=FLIGHT_SWITCH_INTERVAL_S if busy_poll else None,
+        probe=probe,
+    )
+    assert sys.getswitchinterval() == before
+    if busy_poll:
+        assert probe.seen == pytest.approx(FLIGHT_SWITCH_INTERVAL_S)
+        bp = s.busy_poll
+        assert bp is not None
+        assert bp.lead_s == 0.5e-3
+        # about one window per mocap frame while the frames came (100 Hz over the flight)
+        assert bp.windows > 50 * s.duration_s
+        assert 0.0 < bp.share_of_flight < 0.6
+    else:
+        assert probe.seen == before
+        assert s.busy_poll is None
     _assert_safe_completion(s)
     assert s.bar_pos_err_final_m is not None
     assert s.bar_pos_err_final_m < 0.03

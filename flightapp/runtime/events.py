@@ -126,18 +126,20 @@ class FlightStats:
 
 @dataclass(frozen=True, slots=True)
 class BusyPollSummary:
-    """What `fly --busy-poll` cost (runtime/polling.py): the windows polled around the expected
-    mocap frames and the wall time spent polling in them, a core's time."""
+    """What `fly --busy-poll` cost (runtime/polling.py): how often the loop polled rather than
+    slept around the expected mocap frames (once per frame or more: anything else that comes in
+    a window ends that poll, and the next select polls again) and the wall time spent polling, a
+    core's time."""
 
     lead_s: float  # polling started this long before each frame was due
-    windows: int
+    polls: int
     polled_s: float
     share_of_flight: float  # polled_s / the flight's duration: the share of one core
 
     def as_json(self) -> dict[str, object]:
         return {
             "lead_s": self.lead_s,
-            "windows": self.windows,
+            "polls": self.polls,
             "polled_s": round(self.polled_s, 3),
             "share_of_flight": round(self.share_of_flight, 4),
         }

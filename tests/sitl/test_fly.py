@@ -151,8 +151,8 @@ def test_hover_with_one_vehicle_on_each_backend(
         bp = s.busy_poll
         assert bp is not None
         assert bp.lead_s == 0.5e-3
-        # about one window per mocap frame while the frames came (100 Hz over the flight)
-        assert bp.windows > 50 * s.duration_s
+        # a poll at least per mocap frame while the frames came (100 Hz over most of the flight)
+        assert bp.polls > 50 * s.duration_s
         assert 0.0 < bp.share_of_flight < 0.6
     else:
         assert probe.seen == before

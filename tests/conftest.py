@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import os
 import shutil
+import signal
 import tempfile
 from collections.abc import Callable
 
@@ -21,6 +22,14 @@ def pytest_configure(config: pytest.Config) -> None:
     of its flights are the only ones `flightapp monitor` / `abort` find there, whatever else runs
     on the machine, and no test leaves a socket in the user's real runtime directory; and its own
     range of ports for --auto-ports."""
+    # The tests that stop a flightapp process with SIGINT play the operator's terminal. A suite
+    # started from a script's background job has SIGINT ignored (POSIX), and an ignored signal
+    # stays ignored in every child, whose Ctrl-C would then do nothing (a run started as
+    # `bash .ci/run &` failed both such tests; plain pytest resets its own handler, xdist's
+    # workers are not checked). A handler, unlike SIG_IGN, is reset to the default at exec, so the
+    # processes the tests start get SIGINT as from a terminal.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     d = tempfile.mkdtemp(prefix="flightapp-tests-")
     config.stash[_RUNTIME_DIR_KEY] = d
     os.environ["XDG_RUNTIME_DIR"] = d

@@ -151,7 +151,12 @@ def test_app_killed_mid_flight_leaves_the_autopilots_failsafe_to_land(
                 if pipe is not None:
                     pipe.close()
         world.send_signal(signal.SIGINT)
-        world.wait(timeout=30)
+        try:
+            world.wait(timeout=30)
+        finally:
+            if world.poll() is None:  # it did not stop: never leave it running after the test
+                world.kill()
+                world.wait(timeout=10)
     out = json.loads(outcome_file.read_text())
     kill_rel = t_kill - out["clock_start"]  # on the world's time axis (both monotonic)
     touch = [d for d in out["touchdowns"] if d["body"] == "bar" and d["t"] >= kill_rel]

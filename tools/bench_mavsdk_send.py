@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from flightapp.links.mavsdk_link import _READ_MESSAGES
+from flightapp.links.mavsdk_link import _READ_MESSAGES, _first_autopilot
 from flightapp.mavlink.budget import TELEMETRY_RATES_HZ
 from flightapp.mavlink.udp import free_udp_port
 
@@ -135,16 +135,6 @@ class Inbox:
         while self.queue:
             json.loads(self.queue.popleft()[3])
             self.received += 1
-
-
-async def _first_autopilot(sdk: Any) -> Any:
-    loop = asyncio.get_running_loop()
-    found: asyncio.Future[Any] = loop.create_future()
-    wait = sdk.first_autopilot_async(-1.0, lambda s: loop.call_soon_threadsafe(found.set_result, s))
-    try:
-        return await found
-    finally:
-        sdk.cancel_first_autopilot(wait)
 
 
 async def one_run(

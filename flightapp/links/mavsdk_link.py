@@ -77,7 +77,7 @@ INBOX_MAX = 2000  # messages queued for the loop (~10 s of the telemetry flighta
 # body rates, thrust_body), MAVSDK sets target_system / target_component from the MavlinkMessage's
 # target ids; tests/links/test_mavsdk_wire.py checks the bytes on the wire against pymavlink's
 # encoding. repr of a finite float is the shortest string that reads back as the same double, as
-# json.dumps writes it; non-finite values take json.dumps (NaN is not JSON: MAVSDK refuses it).
+# json.dumps writes it; a non-finite setpoint is not sent (NaN is not JSON: MAVSDK refuses it).
 _SAT_JSON = '{"time_boot_ms":%d,"type_mask":%d,"q":[%r,%r,%r,%r],"thrust":%r}'
 
 
@@ -443,28 +443,16 @@ class MavsdkLink(CommandLongActions):
 
     def send_attitude_target(self, sp: AttitudeThrustSetpoint) -> None:
         self.counters.tx_setpoints += 1
-        st = self.settings
         q = sp.q_ned_frd
         q0, q1, q2, q3 = q.tolist() if type(q) is np.ndarray else [float(x) for x in q]
         thrust = float(sp.thrust)
+        if not math.isfinite(q0 + q1 + q2 + q3 + thrust):
+            # NaN and inf are not JSON: MAVSDK would refuse the message anyway
+            log.debug("%s: non-finite setpoint not sent", self.settings.vehicle_id)
+            return
         boot_ms = int((self._clock.now() - self._t0) * 1000) & 0xFFFFFFFF
         mask = ATTITUDE_TARGET_IGNORE_BODY_RATES
-        if math.isfinite(q0 + q1 + q2 + q3 + thrust):
-            fields: dict[str, Any] | str = _SAT_JSON % (boot_ms, mask, q0, q1, q2, q3, thrust)
-        else:
-            fields = {
-                "time_boot_ms": boot_ms,
-                "target_system": st.target_system,
-                "target_component": st.target_component,
-                "type_mask": mask,
-                "q": [q0, q1, q2, q3],
-                "body_roll_rate": 0.0,
-                "body_pitch_rate": 0.0,
-                "body_yaw_rate": 0.0,
-                "thrust": thrust,
-                "thrust_body": [0.0, 0.0, 0.0],
-            }
-        self._send("SET_ATTITUDE_TARGET", fields)
+        self._send("SET_ATTITUDE_TARGET", _SAT_JSON % (boot_ms, mask, q0, q1, q2, q3, thrust))
 
     def send_vision(self, position_ned: FloatArray, rpy_ned: tuple[float, float, float]) -> None:
         p = np.asarray(position_ned, dtype=float)

@@ -393,12 +393,12 @@ async def fly(
 
 
 def _busy_poll_summary(poller: PollingSelector, duration_s: float) -> BusyPollSummary:
-    share = poller.spin_s / duration_s if duration_s > 0 else 0.0
+    share = poller.polled_s / duration_s if duration_s > 0 else 0.0
     log.info(
         "busy-poll: %d polls, %.2f s polled (%.0f %% of a core over the flight)",
-        poller.spins, poller.spin_s, 100 * share,
+        poller.polls, poller.polled_s, 100 * share,
     )  # fmt: skip
-    return BusyPollSummary(poller.lead_s, poller.spins, poller.spin_s, share)
+    return BusyPollSummary(poller.lead_s, poller.polls, poller.polled_s, share)
 
 
 async def _fly_with_world(runtime: FlightRuntime, world: object) -> FlightSummary:

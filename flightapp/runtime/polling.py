@@ -48,8 +48,8 @@ class PollingSelector(selectors.EpollSelector):
         self.lead_s = lead_s
         self.lag_s = lag_s
         self._expect: float | None = None  # time.monotonic() when the next frame is due
-        self.spins = 0  # windows polled
-        self.spin_s = 0.0  # time spent polling in them [s]
+        self.polls = 0  # select calls that polled rather than slept
+        self.polled_s = 0.0  # time spent polling in them [s]
 
     def expect(self, t_monotonic: float) -> None:
         """The next frame is due at `t_monotonic` (time.monotonic(), the event loop's clock)."""
@@ -85,6 +85,6 @@ class PollingSelector(selectors.EpollSelector):
         ready = poll(0)
         while not ready and clock() < end:
             ready = poll(0)
-        self.spins += 1
-        self.spin_s += clock() - t0
+        self.polls += 1
+        self.polled_s += clock() - t0
         return ready

@@ -58,7 +58,7 @@ def test_without_an_expected_frame_it_is_epoll(pair: tuple[socket.socket, socket
     sel.register(pair[0], selectors.EVENT_READ)
     assert sel.select(0.004) == []
     assert sel.timeouts == [0.004]
-    assert sel.spins == 0
+    assert sel.polls == 0
 
 
 def test_it_naps_whole_milliseconds_then_polls_until_the_frame(
@@ -74,7 +74,7 @@ def test_it_naps_whole_milliseconds_then_polls_until_the_frame(
     assert all(t == 0 for t in sel.timeouts[1:])
     assert ready == []  # nothing came: the spin ended at the window's end, not the timer's
     assert clock.t == pytest.approx(100.0 + 3.7e-3 + 1e-3, abs=1e-4)
-    assert sel.spins == 1
+    assert sel.polls == 1
     # the frame did not come in its window: the next select sleeps again, all of its timeout
     sel.timeouts.clear()
     sel.select(0.004)
@@ -90,7 +90,7 @@ def test_a_ready_socket_ends_the_spin_at_once(pair: tuple[socket.socket, socket.
     ready = sel.select(0.010)
     assert [k for k, _ in ready] == [key]
     assert sel.timeouts == [0]
-    assert sel.spins == 1
+    assert sel.polls == 1
 
 
 def test_the_loops_next_timer_ends_the_spin(pair: tuple[socket.socket, socket.socket]) -> None:
@@ -101,7 +101,7 @@ def test_the_loops_next_timer_ends_the_spin(pair: tuple[socket.socket, socket.so
     sel.expect(t0 + 0.5e-3)
     assert sel.select(0.2e-3) == []  # a timer due in 0.2 ms: the spin stops there
     assert clock.t - t0 < 0.5e-3
-    assert sel.spins == 1
+    assert sel.polls == 1
 
 
 def test_a_timer_before_the_window_is_served_by_the_nap(
@@ -113,7 +113,7 @@ def test_a_timer_before_the_window_is_served_by_the_nap(
     sel.expect(clock.t + 5e-3)
     assert sel.select(1e-3) == []  # the loop's timer in 1 ms, the window opens at 4 ms
     assert sel.timeouts == [pytest.approx(1e-3)]
-    assert sel.spins == 0
+    assert sel.polls == 0
 
 
 def test_a_bad_window_is_refused() -> None:
@@ -150,7 +150,7 @@ def test_an_event_loop_runs_on_it() -> None:
 
         loop.run_until_complete(main())
         assert got == [b"0", b"1", b"2", b"3", b"4"]
-        assert sel.spins >= 1
+        assert sel.polls >= 1
     finally:
         loop.close()
         a.close()
